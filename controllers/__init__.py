@@ -1,0 +1,52 @@
+"""Policy-like balance controllers with the stable-baselines3 predictor interface.
+
+``controllers.make(name, env, **params)`` builds one from an env (or its config); the names are
+``"thesis"``, ``"nishiwaki_kagami"``, ``"urata"`` and ``"nominal"``.
+"""
+
+from __future__ import annotations
+
+from .base import Controller, Predictor, Situation
+from .nishiwaki_kagami import NishiwakiKagamiController
+from .nominal import NominalController
+from .thesis import THESIS_ALPHA, THESIS_BETA, ThesisController
+from .urata import UrataController
+
+__all__ = [
+    "Controller",
+    "Predictor",
+    "Situation",
+    "NominalController",
+    "ThesisController",
+    "NishiwakiKagamiController",
+    "UrataController",
+    "THESIS_ALPHA",
+    "THESIS_BETA",
+    "CONTROLLERS",
+    "PLANNERS",
+    "make",
+]
+
+CONTROLLERS: dict[str, type[Controller]] = {
+    "thesis": ThesisController,
+    "nishiwaki_kagami": NishiwakiKagamiController,
+    "urata": UrataController,
+    "nominal": NominalController,
+}
+"""Registered controller classes by name."""
+
+PLANNERS: tuple[str, ...] = ("thesis", "nishiwaki_kagami", "urata")
+"""The three planners the thesis compares."""
+
+
+def make(name: str, env, **params) -> Controller:
+    """Build the controller ``name`` for ``env`` (a nao-balance env, a VecEnv or a BalanceConfig).
+
+    Raises:
+        ValueError: unknown name (the message lists the known ones).
+    """
+    try:
+        cls = CONTROLLERS[name]
+    except KeyError:
+        raise ValueError(f"unknown controller {name!r}; known controllers: {sorted(CONTROLLERS)}") from None
+    return cls.from_env(env, **params)

@@ -1,0 +1,218 @@
+"""The controller interface: stable-baselines3's predictor contract on env observations.
+
+A controller takes the env's static :class:`~nao_balance_env.config.BalanceConfig` and
+observation names once, then reads nothing but observations (no ``info``, no simulator).
+:meth:`Controller.predict` follows ``stable_baselines3.common.policies.BasePolicy.predict``:
+``predict(observation, state=None, episode_start=None, deterministic=True) -> (actions, state)``
+on a batch ``(n_envs, obs_dim)`` (or one observation ``(obs_dim,)``), so
+``stable_baselines3.common.evaluation.evaluate_policy`` runs a controller unchanged.
+
+Every planner here is a function of the current observation (its memory of the modified plan
+is the env's ``zmp_ref``, ``landing`` and ``step_remaining``), so the recurrent ``state`` is
+passed through and ``episode_start`` needs no per-env reset; stateful subclasses override
+:meth:`Controller.reset_envs`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from nao_balance_env.config import BalanceConfig
+from nao_balance_env.layout import ACTION_NAMES, ObsIndex, observation_names
+from nao_balance_env.planning import ReferenceSums
+
+__all__ = ["Predictor", "Controller", "Situation", "config_and_names"]
+
+
+@runtime_checkable
+class Predictor(Protocol):
+    """What ``evaluate_policy`` and the evaluation harness need of a policy."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True) -> tuple[Any, Any]:
+        """Actions for a batch of observations, and the next recurrent state."""
+        ...
+
+
+def config_and_names(env) -> tuple[BalanceConfig, tuple[str, ...]]:
+    """The static config and observation names of a Gymnasium env, a VecEnv or a config."""
+    if isinstance(env, BalanceConfig):
+        return env, observation_names(env.n_following)
+    if hasattr(env, "get_attr") and hasattr(env, "num_envs"):  # SB3 VecEnv
+        return env.get_attr("config")[0], tuple(env.get_attr("obs_names")[0])
+    base = getattr(env, "unwrapped", env)
+    if not hasattr(base, "config") or not hasattr(base, "obs_names"):
+        raise TypeError(
+            f"cannot read a BalanceConfig and obs_names from {env!r}: pass a nao-balance env, "
+            "a VecEnv of them, or a BalanceConfig"
+        )
+    return base.config, tuple(base.obs_names)
+
+
+@dataclass
+class Situation:
+    """An observation batch decoded into float64 arrays (support-foot frame, SI units).
+
+    Attributes:
+        x: (n, 2, 3) LIPM state ``[c, c_dot, p]`` per plane.
+        p_ref: (n, 2) reference ZMP of this cycle.
+        side: (n,) support side (+1 left, -1 right).
+        elapsed: (n,) cycles since the step began.
+        remaining: (n,) planned remaining cycles (>= 1).
+        landing, landing_nominal: (n, 2) planned and nominal landing.
+        offsets: (n, 2, n_following) nominal following offsets per plane.
+        landing_lo, landing_hi: (n, 2) landing limits.
+        remaining_lo, remaining_hi: (n,) allowed remaining cycles.
+        polygon_lo, polygon_hi: (n, 2) support polygon bounds.
+        step_cycles: (n,) nominal duration of the following steps (cycles).
+    """
+
+    x: np.ndarray
+    p_ref: np.ndarray
+    side: np.ndarray
+    elapsed: np.ndarray
+    remaining: np.ndarray
+    landing: np.ndarray
+    landing_nominal: np.ndarray
+    offsets: np.ndarray
+    landing_lo: np.ndarray
+    landing_hi: np.ndarray
+    remaining_lo: np.ndarray
+    remaining_hi: np.ndarray
+    polygon_lo: np.ndarray
+    polygon_hi: np.ndarray
+    step_cycles: np.ndarray
+
+    @property
+    def polygon_centre(self) -> np.ndarray:
+        """(n, 2) centre of the support polygon."""
+        return 0.5 * (self.polygon_lo + self.polygon_hi)
+
+
+class Controller:
+    """Base class: observation checking, batching and the SB3 ``predict`` signature.
+
+    Subclasses implement :meth:`act` on a decoded :class:`Situation`, returning float64
+    actions ``(n, 5)`` in the env's action layout (:data:`~nao_balance_env.layout.ACTION_NAMES`).
+
+    Args:
+        config: the env's static configuration.
+        obs_names: the env's observation names (a backend may append extra entries after the
+            common layout; they are ignored).
+    """
+
+    name = "controller"
+
+    def __init__(self, config: BalanceConfig, obs_names=None) -> None:
+        if not isinstance(config, BalanceConfig):
+            raise TypeError(f"config must be a BalanceConfig, got {type(config).__name__}")
+        self.config = config
+        common = observation_names(config.n_following)
+        names = tuple(obs_names) if obs_names is not None else common
+        if names[: len(common)] != common:
+            raise ValueError(
+                "observation names do not start with the common nao-balance layout: "
+                f"expected {common[:4]}..., got {names[:4]}..."
+            )
+        self.obs_names = names
+        self.obs_dim = len(names)
+        self.index = ObsIndex(common)
+        self.gains = config.gains()
+        self.sums = ReferenceSums(self.gains, config.step_cycles)
+        self.action_names = ACTION_NAMES
+        self.last_info: dict[str, np.ndarray] = {}
+
+    @classmethod
+    def from_env(cls, env, **params):
+        """Build from a Gymnasium env, a VecEnv or a :class:`BalanceConfig`."""
+        config, names = config_and_names(env)
+        return cls(config, names, **params)
+
+    # ------------------------------------------------------------------ SB3 contract
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """Actions for ``observation`` ``(n_envs, obs_dim)`` or ``(obs_dim,)``; returns ``(actions, state)``."""
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        if single:
+            obs = obs[None, :]
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(
+                f"{type(self).__name__}.predict expects observations of shape (n_envs, {self.obs_dim}) "
+                f"or ({self.obs_dim},), got {np.shape(observation)}"
+            )
+        bad = ~np.isfinite(obs)
+        if bad.any():
+            env_i, col = np.argwhere(bad)[0]
+            raise ValueError(
+                f"observation entry {self.obs_names[col]!r} of env {env_i} is {obs[env_i, col]!r}: "
+                "observations must be finite"
+            )
+        if episode_start is not None:
+            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if starts.size not in (1, obs.shape[0]):
+                raise ValueError(f"episode_start has {starts.size} entries for {obs.shape[0]} envs")
+            if starts.any():
+                self.reset_envs(np.broadcast_to(starts, (obs.shape[0],)))
+        actions = self.act(self.decode(obs)).astype(np.float32)
+        return (actions[0] if single else actions), state
+
+    def reset_envs(self, mask: np.ndarray) -> None:
+        """Forget per-env memory where ``mask`` is true (no memory in the base class)."""
+
+    def act(self, situation: Situation) -> np.ndarray:  # pragma: no cover - abstract
+        """Actions ``(n, 5)`` for a decoded observation batch."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ helpers
+    def decode(self, obs: np.ndarray) -> Situation:
+        """Decode a float64 observation batch ``(n, obs_dim)``."""
+        ix = self.index
+        dt = self.config.dt
+        x = np.stack([obs[:, ix.com], obs[:, ix.com_vel], obs[:, ix.zmp]], axis=-1)
+
+        def cycles(col) -> np.ndarray:
+            return np.rint(obs[:, col] / dt).astype(np.int64)
+
+        return Situation(
+            x=x,
+            p_ref=obs[:, ix.zmp_ref],
+            side=np.rint(obs[:, ix.support_side]).astype(np.int64),
+            elapsed=cycles(ix.step_elapsed),
+            remaining=np.maximum(cycles(ix.step_remaining), 1),
+            landing=obs[:, ix.landing],
+            landing_nominal=obs[:, ix.landing_nominal],
+            offsets=obs[:, ix.following],
+            landing_lo=obs[:, ix.landing_min],
+            landing_hi=obs[:, ix.landing_max],
+            remaining_lo=np.maximum(cycles(ix.step_remaining_min), 1),
+            remaining_hi=np.maximum(cycles(ix.step_remaining_max), 1),
+            polygon_lo=obs[:, ix.polygon_min],
+            polygon_hi=obs[:, ix.polygon_max],
+            step_cycles=cycles(ix.step_duration_nominal),
+        )
+
+    def assemble(self, u: np.ndarray, landing: np.ndarray, remaining_cycles: np.ndarray) -> np.ndarray:
+        """Actions ``(n, 5)`` from ZMP rates (n, 2), landings (n, 2) and remaining cycles (n,)."""
+        return np.concatenate([u, landing, (remaining_cycles * self.config.dt)[:, None]], axis=1)
+
+    def step_position(self, sit: Situation, remaining) -> np.ndarray:
+        """Landing ``(n, 2)`` that satisfies the non-divergent condition (3.14) with the
+        current-step reference held at the polygon centre, for ``remaining`` cycles (n,).
+
+        ``m = -c_bar / b`` with ``c_bar`` the state and fixed-reference part and
+        ``b = G_sum(s+1, N_L)`` (Urata et al. 2012 / Nishiwaki-Kagami 2010 as the thesis
+        describes them, Sec. 3.3 and 4.4).
+        """
+        rs = self.sums
+        s = np.asarray(remaining)[:, None]
+        centre = sit.polygon_centre
+        cbar = rs.residual(sit.x, centre, 0.0, s, 0.0, sit.offsets)
+        b = rs.P[rs.n] - rs.P[s]
+        return -cbar / b
+
+    def law(self, sit: Situation, p0, kappa, remaining, landing) -> np.ndarray:
+        """Preview law (3.8) on the plan ``(p0, kappa, remaining, landing)``: ``u`` (n, 2) m/s."""
+        s = np.asarray(remaining)[:, None]
+        return self.sums.control(sit.x, p0, kappa, s, landing, sit.offsets)

@@ -1,0 +1,83 @@
+"""Nishiwaki and Kagami's sequential three-strategy planner (Nishiwaki & Kagami 2010 as the
+thesis describes it, Sec. 3.3, 4.4 and 5.1).
+
+Each cycle, in sequence:
+
+1. Keep the plan — current-step reference ZMP at the polygon centre, the planned landing and
+   remaining time — if the ZMP it generates at the next cycle (the preview law (3.8) applied to
+   it, ``p(k+1) = p(k) + dt u``) lies inside the support polygon in both planes. With
+   ``Q_e >> R`` the largest tracking error of a plan occurs at ``k+1`` (Urata et al. 2011,
+   thesis Sec. 3.2), so that one sample decides.
+2. Otherwise, if the lateral generated ZMP leaves the polygon on the side *opposite the next
+   step* (the support foot's own side: +y for left support, -y for right), lengthen the current
+   step.
+3. Set the landing in both planes so the non-divergent condition (3.14) holds with the
+   current-step reference at the polygon centre (``m'_c = -c_bar / G_sum(s'_c+1, N_L)``) for the
+   (possibly lengthened) duration, and clip it to the step limits (including no crossing).
+
+Choices where the thesis is silent: the lengthened duration is the candidate ``s'_c >= s_c``
+(whole cycles, up to the longest allowed step) whose lateral landing from (3.14) violates the
+lateral limits least, ties broken by the landing closest to nominal and then by the shortest
+duration — i.e. the smallest lengthening that makes the lateral step feasible, which is what
+the timing strategy is for; only step 2 changes the timing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Controller, Situation
+
+__all__ = ["NishiwakiKagamiController"]
+
+
+class NishiwakiKagamiController(Controller):
+    """Sequential: keep plan -> lengthen step (lateral, opposite side) -> step position."""
+
+    name = "nishiwaki_kagami"
+
+    def __init__(self, config, obs_names=None) -> None:
+        super().__init__(config, obs_names)
+        self._offsets_k = np.arange(config.step_cycles_max)
+
+    def act(self, sit: Situation) -> np.ndarray:
+        """One sequential decision per env."""
+        dt = self.config.dt
+        n = sit.x.shape[0]
+        centre = sit.polygon_centre
+        remaining = np.clip(sit.remaining, sit.remaining_lo, sit.remaining_hi)
+        landing = sit.landing.copy()
+        u_keep = self.law(sit, centre, 0.0, remaining, landing)
+        p_next = sit.x[:, :, 2] + dt * u_keep
+        inside = np.all((p_next >= sit.polygon_lo) & (p_next <= sit.polygon_hi), axis=1)
+        adjust = ~inside
+        # strategy 2: lateral ZMP outside on the support foot's own side -> lengthen the step
+        opposite = adjust & np.where(
+            sit.side > 0, p_next[:, 1] > sit.polygon_hi[:, 1], p_next[:, 1] < sit.polygon_lo[:, 1]
+        )
+        if opposite.any():
+            cand = remaining[:, None] + self._offsets_k[None, :]
+            valid = cand <= sit.remaining_hi[:, None]
+            cand = np.minimum(cand, sit.remaining_hi[:, None])
+            rs = self.sums
+            cbar = rs.residual(sit.x[:, None, 1, :], centre[:, None, 1], 0.0, cand, 0.0, sit.offsets[:, None, 1, :])
+            m_y = -cbar / (rs.P[rs.n] - rs.P[cand])
+            lo = sit.landing_lo[:, None, 1]
+            hi = sit.landing_hi[:, None, 1]
+            violation = np.maximum(lo - m_y, 0.0) + np.maximum(m_y - hi, 0.0)
+            closeness = np.abs(m_y - sit.landing_nominal[:, None, 1])
+            order = np.where(valid, violation * 1e6 + closeness, np.inf)
+            longer = cand[np.arange(n), np.argmin(order, axis=1)]
+            remaining = np.where(opposite, longer, remaining)
+        # strategy 3: step position in both planes, clipped
+        wanted = self.step_position(sit, remaining)
+        landing = np.where(adjust[:, None], np.clip(wanted, sit.landing_lo, sit.landing_hi), landing)
+        u = np.where(adjust[:, None], self.law(sit, centre, 0.0, remaining, landing), u_keep)
+        self.last_info = {
+            "remaining_cycles": remaining,
+            "landing": landing,
+            "adjusted": adjust,
+            "lengthened": opposite,
+            "landing_unclipped": np.where(adjust[:, None], wanted, landing),
+        }
+        return self.assemble(u, landing, remaining)

@@ -1,0 +1,273 @@
+"""Point-mass backend: the thesis's simulated robot (Sec. 5.1), batched over episodes.
+
+One CoM point at constant height and two massless feet, no double support. Each control
+cycle (``dt``) it applies an action per episode — ZMP rate ``u`` per plane, landing of the
+swing foot, remaining step time — through the exact discrete LIPM
+(:func:`nao_balance_env.lipm.step_state`), adds push accelerations (``F / mass``) and the
+scheduled state errors of each :class:`~nao_balance_env.episodes.EpisodeSpec`, and switches
+the support foot when the step's remaining time runs out.
+
+The same class serves one episode (the Gymnasium env uses a batch of one) and thousands (the
+Monte Carlo protocols): there is no second copy of the dynamics.
+
+Timing convention: with ``r`` remaining cycles at cycle ``k`` the samples ``k+1 .. k+r`` belong
+to the current step; the ZMP of sample ``k+1`` is checked against the current support polygon
+before a touchdown switches the support foot. At a touchdown the new step's reference ZMP is
+the new foot's centre while the ZMP itself is still at the old foot: the jump is made by the
+next action (the preview law), as ``DESIGN.md`` §4 describes.
+
+Initial state: every episode starts at a step boundary on the nominal gait's periodic orbit
+(:func:`periodic_initial_state`), so that the undisturbed walk is steady from cycle 0.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..config import LEFT, BalanceConfig
+from ..episodes import EpisodeSpec
+from ..gait import following_offsets, future_reference, landing_limits, nominal_landing, polygon_margin
+from ..layout import ACTION_NAMES, ObsIndex, observation_names
+from ..lipm import preview_control, step_state
+
+__all__ = ["LipmBatch", "LipmStep", "periodic_initial_state", "validate_actions"]
+
+
+def validate_actions(actions, n: int) -> np.ndarray:
+    """Actions as a float64 ``(n, 5)`` array; raises ``ValueError`` naming a bad entry."""
+    a = np.asarray(actions, dtype=float)
+    if a.ndim == 1 and n == 1:
+        a = a[None, :]
+    if a.shape != (n, len(ACTION_NAMES)):
+        raise ValueError(f"actions must have shape ({n}, {len(ACTION_NAMES)}) {ACTION_NAMES}, got {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        env_i, col = np.argwhere(bad)[0]
+        raise ValueError(
+            f"action entry {ACTION_NAMES[col]!r} of env {env_i} is {a[env_i, col]!r}: actions must be finite"
+        )
+    return a
+
+
+@lru_cache(maxsize=16)
+def periodic_initial_state(config: BalanceConfig) -> np.ndarray:
+    """State ``(2, 3)`` (support-foot frame) at the start of step 0 on the periodic nominal gait.
+
+    Found by walking the nominal plan under the preview law (3.8) from rest for an even number
+    of steps until the state at a step start of the initial support side repeats (to 1e-15 m);
+    the closed loop contracts with ``exp(-omega t)``, so this takes a few seconds of walking.
+    The ZMP entry is at the previous foot (the step has just begun). Cached per configuration.
+    """
+    gains = config.gains()
+    n = config.n_preview
+    side = config.initial_side
+    land_prev = nominal_landing(config, -side)
+    x = np.zeros((2, 3))
+    x[:, 2] = -land_prev  # ZMP still on the previous foot
+    x[:, 0] = -0.5 * land_prev
+    best = None
+    for _stride in range(200):
+        for _ in range(2):
+            land = nominal_landing(config, side)
+            offs = following_offsets(config, side).T  # (2, n_following)
+            for r in range(config.step_cycles, 0, -1):
+                ref = future_reference(np.zeros(2), None, np.full(2, r), land, offs, config.step_cycles, n, config.dt)
+                x = step_state(gains, x, preview_control(gains, x, ref))
+            x[:, 0] -= land
+            x[:, 2] -= land
+            side = -side
+        if best is not None and np.max(np.abs(x - best)) < 1e-15:
+            break
+        best = x.copy()
+    else:  # pragma: no cover - the closed loop is contracting
+        raise RuntimeError("the nominal gait did not converge to a periodic orbit")
+    x.setflags(write=False)
+    return x
+
+
+@dataclass
+class LipmStep:
+    """What one :meth:`LipmBatch.step` did, per episode (arrays of length n).
+
+    Attributes:
+        zmp: (n, 2) ZMP of the new sample relative to the support foot it belongs to (m).
+        inside: (n,) the ZMP lies in that support polygon.
+        margin: (n,) signed distance to the polygon edge (m, + inside).
+        u: (n, 2) applied ZMP rate after saturation (m/s).
+        landing: (n, 2) landing kept after clipping to the step limits (m).
+        remaining_cycles: (n,) remaining cycles kept after clipping, before this cycle elapsed.
+        landing_clipped, remaining_clipped, u_clipped: (n,) whether the action was clipped.
+        touchdown: (n,) a step ended this cycle (the support foot switched).
+        push_force: (n, 2) mean push force applied over this cycle (N).
+        state_error: (n, 2, 3) state error added at the new cycle.
+    """
+
+    zmp: np.ndarray
+    inside: np.ndarray
+    margin: np.ndarray
+    u: np.ndarray
+    landing: np.ndarray
+    remaining_cycles: np.ndarray
+    landing_clipped: np.ndarray
+    remaining_clipped: np.ndarray
+    u_clipped: np.ndarray
+    touchdown: np.ndarray
+    push_force: np.ndarray
+    state_error: np.ndarray
+
+
+class LipmBatch:
+    """``n`` point-mass episodes stepped together (SI units; world frame x forward, y left)."""
+
+    def __init__(self, config: BalanceConfig) -> None:
+        self.config = config
+        self.gains = config.gains()
+        self.obs_names = observation_names(config.n_following)
+        self.index = ObsIndex(self.obs_names)
+        c = config
+        self._nominal = {s: nominal_landing(c, s) for s in (LEFT, -LEFT)}
+        self._following = {s: following_offsets(c, s) for s in (LEFT, -LEFT)}
+        self._limits = {s: np.array(landing_limits(c, s)) for s in (LEFT, -LEFT)}  # (2 planes, lo/hi)
+        self.n = 0
+
+    # ------------------------------------------------------------------ helpers
+    def _by_side(self, table: dict, side: np.ndarray) -> np.ndarray:
+        left = table[LEFT]
+        right = table[-LEFT]
+        mask = (side == LEFT).reshape((-1,) + (1,) * left.ndim)
+        return np.where(mask, left, right)
+
+    # ------------------------------------------------------------------ API
+    def reset(self, specs: Sequence[EpisodeSpec]) -> None:
+        """Start ``len(specs)`` episodes, each at cycle 0 with its own disturbances."""
+        specs = list(specs)
+        if not specs:
+            raise ValueError("reset needs at least one EpisodeSpec")
+        for i, s in enumerate(specs):
+            if not isinstance(s, EpisodeSpec):
+                raise TypeError(f"specs[{i}] must be an EpisodeSpec, got {type(s).__name__}")
+        c = self.config
+        n = len(specs)
+        self.n = n
+        self.specs = specs
+        horizon = max(s.last_cycle(c.dt) for s in specs) + 1
+        self._horizon = horizon
+        self._errors = np.stack([s.state_error_schedule(max(horizon, 1)) for s in specs])
+        self._forces = np.stack([s.force_schedule(c.dt, max(horizon, 1)) for s in specs])
+        side0 = c.initial_side
+        self.side = np.full(n, side0, dtype=np.int64)
+        self.foot = np.zeros((n, 2))
+        self.x = np.broadcast_to(periodic_initial_state(c), (n, 2, 3)).copy()
+        self.elapsed = np.zeros(n, dtype=np.int64)
+        self.remaining = np.full(n, c.step_cycles, dtype=np.int64)
+        self.landing = self._by_side(self._nominal, self.side).copy()
+        self.p_cmd = self.foot.copy()
+        self.step_index = np.zeros(n, dtype=np.int64)
+        self.cycle = 0
+        if horizon > 0:
+            self.x += self._errors[:, 0]
+
+    @property
+    def time(self) -> float:
+        """Time of the current cycle (s)."""
+        return self.cycle * self.config.dt
+
+    def remaining_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Allowed remaining cycles ``(lo, hi)`` of the current step, per episode."""
+        c = self.config
+        lo = np.maximum(1, c.step_cycles_min - self.elapsed)
+        hi = np.maximum(lo, c.step_cycles_max - self.elapsed)
+        return lo, hi
+
+    def observe(self) -> np.ndarray:
+        """Observations ``(n, obs_dim)`` float32 in the layout of :mod:`nao_balance_env.layout`."""
+        c = self.config
+        ix = self.index
+        n = self.n
+        obs = np.empty((n, ix.dim))
+        f = self.foot
+        obs[:, ix.com] = self.x[:, :, 0] - f
+        obs[:, ix.com_vel] = self.x[:, :, 1]
+        obs[:, ix.zmp] = self.x[:, :, 2] - f
+        obs[:, ix.zmp_ref] = self.p_cmd - f
+        obs[:, ix.support_side] = self.side
+        obs[:, ix.step_elapsed] = self.elapsed * c.dt
+        obs[:, ix.step_remaining] = self.remaining * c.dt
+        obs[:, ix.landing] = self.landing
+        obs[:, ix.landing_nominal] = self._by_side(self._nominal, self.side)
+        obs[:, ix.step_duration_nominal] = c.step_duration
+        obs[:, ix.following] = np.swapaxes(self._by_side(self._following, self.side), 1, 2)
+        lim = self._by_side(self._limits, self.side)
+        obs[:, ix.landing_min] = lim[:, :, 0]
+        obs[:, ix.landing_max] = lim[:, :, 1]
+        lo, hi = self.remaining_bounds()
+        obs[:, ix.step_remaining_min] = lo * c.dt
+        obs[:, ix.step_remaining_max] = hi * c.dt
+        obs[:, ix.polygon_min] = (c.polygon_x[0], c.polygon_y[0])
+        obs[:, ix.polygon_max] = (c.polygon_x[1], c.polygon_y[1])
+        return obs.astype(np.float32)
+
+    def step(self, actions) -> LipmStep:
+        """Apply one action per episode and advance one cycle."""
+        c = self.config
+        a = validate_actions(actions, self.n)
+        u_req = a[:, 0:2]
+        u = np.clip(u_req, -c.zmp_rate_limit, c.zmp_rate_limit)
+        lim = self._by_side(self._limits, self.side)
+        land_req = a[:, 2:4]
+        landing = np.clip(land_req, lim[:, :, 0], lim[:, :, 1])
+        r_req = np.rint(a[:, 4] / c.dt).astype(np.int64)
+        lo, hi = self.remaining_bounds()
+        remaining = np.clip(r_req, lo, hi)
+        k = self.cycle
+        force = self._forces[:, k] if k < self._horizon else np.zeros((self.n, 2))
+        x = step_state(self.gains, self.x, u, force / c.mass)
+        self.p_cmd = x[:, :, 2].copy()
+        k += 1
+        err = self._errors[:, k] if k < self._horizon else np.zeros((self.n, 2, 3))
+        x = x + err
+        self.x = x
+        self.cycle = k
+        zmp = x[:, :, 2] - self.foot
+        margin = polygon_margin(zmp, c.polygon_x, c.polygon_y)
+        self.landing = landing.copy()
+        self.remaining = remaining - 1
+        self.elapsed = self.elapsed + 1
+        td = self.remaining == 0
+        if td.any():
+            self.foot[td] += landing[td]
+            self.side[td] = -self.side[td]
+            self.step_index[td] += 1
+            self.remaining[td] = c.step_cycles
+            self.elapsed[td] = 0
+            self.landing[td] = self._by_side(self._nominal, self.side[td])
+            self.p_cmd[td] = self.foot[td]
+        return LipmStep(
+            zmp=zmp,
+            inside=margin >= 0.0,
+            margin=margin,
+            u=u,
+            landing=landing,
+            remaining_cycles=remaining,
+            landing_clipped=np.any(landing != land_req, axis=1),
+            remaining_clipped=remaining != r_req,
+            u_clipped=np.any(u != u_req, axis=1),
+            touchdown=td,
+            push_force=force,
+            state_error=err,
+        )
+
+    # ------------------------------------------------------------------ named quantities
+    @property
+    def com_world(self) -> np.ndarray:
+        """(n, 2) CoM position in the world frame (m)."""
+        return self.x[:, :, 0].copy()
+
+    @property
+    def zmp_world(self) -> np.ndarray:
+        """(n, 2) ZMP in the world frame (m)."""
+        return self.x[:, :, 2].copy()

@@ -1,0 +1,227 @@
+"""Gymnasium environments: the task layer (observation, reward, termination) on a backend.
+
+``NaoBalanceLIPM-v0`` (:class:`NaoBalanceLIPMEnv`) is the thesis's point-mass robot
+(:class:`~nao_balance_env.backends.lipm.LipmBatch` with a batch of one). Physics lives in the
+backend; this module turns its step into ``(obs, reward, terminated, truncated, info)``:
+
+* termination: the ZMP leaves the support polygon (the thesis's fall criterion);
+* truncation: only by the ``TimeLimit`` wrapper that ``gym.make`` adds (``max_episode_steps``);
+* reward: the sum of the terms in ``info["reward_terms"]`` — ``alive`` (1 per cycle survived),
+  ``zmp_margin`` (``w * clip(margin / smallest polygon half-size, -1, 1)``), ``effort``
+  (``-w * |u|^2``, u in m/s), ``step_change`` (``-w * |landing - nominal| / step_limit_sagittal``)
+  and ``timing_change`` (``-w * |planned step duration - nominal| / nominal``), weights in
+  :data:`DEFAULT_REWARD_WEIGHTS`.
+
+Episodes: ``reset(options={"episode": spec})`` replays an :class:`EpisodeSpec` (or its dict /
+JSON form); otherwise the env draws one from ``self.np_random`` with its ``disturbance``
+sampler (:func:`sample_episode`), so ``reset(seed=s)`` fixes the whole episode.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import fields
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from .backends.lipm import LipmBatch, validate_actions
+from .config import BalanceConfig
+from .episodes import EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push
+from .layout import ACTION_NAMES
+
+__all__ = ["NaoBalanceLIPMEnv", "sample_episode", "DISTURBANCES", "DEFAULT_REWARD_WEIGHTS", "as_episode"]
+
+DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
+    "alive": 1.0,
+    "zmp_margin": 0.5,
+    "effort": 1e-3,
+    "step_change": 0.1,
+    "timing_change": 0.1,
+}
+"""Weights of the reward terms (see module docstring)."""
+
+DISTURBANCES = ("none", "random-push", "gaussian")
+"""Names of the built-in episode samplers."""
+
+
+def sample_episode(kind: str, rng: np.random.Generator, config: BalanceConfig, **params) -> EpisodeSpec:
+    """Draw an :class:`EpisodeSpec` with the sampler ``kind`` from ``rng``.
+
+    * ``"none"`` — undisturbed.
+    * ``"random-push"`` — one push of ``push_duration`` s (default 0.1) starting uniformly in
+      ``push_start`` s (default (1.0, 3.0)), horizontal direction uniform on the circle, force
+      magnitude uniform in ``push_force`` N (default (0, 30)).
+    * ``"gaussian"`` — Gaussian CoM-position and ZMP errors of ``sigma`` m (default 0.003) at every
+      cycle of a ``window`` s (default 1.5) starting at ``start`` s (default 2.36), with a drawn seed.
+    """
+    if kind == "none":
+        return EpisodeSpec()
+    if kind == "random-push":
+        lo, hi = params.get("push_start", (1.0, 3.0))
+        f_lo, f_hi = params.get("push_force", (0.0, 30.0))
+        duration = float(params.get("push_duration", 0.1))
+        start = float(rng.uniform(lo, hi))
+        angle = float(rng.uniform(-math.pi, math.pi))
+        magnitude = float(rng.uniform(f_lo, f_hi))
+        force = (magnitude * math.cos(angle), magnitude * math.sin(angle))
+        return EpisodeSpec(pushes=(Push(start=start, duration=duration, force=force),), label="random-push")
+    if kind == "gaussian":
+        sigma = float(params.get("sigma", 0.003))
+        start = int(round(float(params.get("start", 2.36)) / config.dt))
+        window = int(round(float(params.get("window", 1.5)) / config.dt))
+        seed = int(rng.integers(0, 2**31 - 1))
+        g = GaussianStateErrors(start, window, sigma_com=sigma, sigma_zmp=sigma, seed=seed)
+        return EpisodeSpec(gaussian_errors=(g,), label=f"gaussian-{sigma}")
+    raise ValueError(f"unknown disturbance sampler {kind!r}; known: {list(DISTURBANCES)}")
+
+
+def as_episode(value) -> EpisodeSpec:
+    """An :class:`EpisodeSpec` from a spec, its dict or its JSON text."""
+    if isinstance(value, EpisodeSpec):
+        return value
+    if isinstance(value, dict):
+        return EpisodeSpec.from_dict(value)
+    if isinstance(value, str):
+        return EpisodeSpec.from_json(value)
+    raise EpisodeFormatError(f"options['episode'] must be an EpisodeSpec, dict or JSON string, got {value!r}")
+
+
+def _make_config(config: BalanceConfig | None, overrides: dict[str, Any]) -> BalanceConfig:
+    known = {f.name for f in fields(BalanceConfig)}
+    unknown = sorted(set(overrides) - known)
+    if unknown:
+        raise TypeError(f"unknown keyword argument(s) {unknown}; BalanceConfig fields are {sorted(known)}")
+    if config is None:
+        return BalanceConfig(**overrides)
+    if not isinstance(config, BalanceConfig):
+        raise TypeError(f"config must be a BalanceConfig, got {type(config).__name__}")
+    if overrides:
+        d = config.to_dict()
+        d.update(overrides)
+        return BalanceConfig(**d)
+    return config
+
+
+class NaoBalanceLIPMEnv(gym.Env):
+    """The thesis's point-mass walking robot (Sec. 5.1) at 10 ms per step.
+
+    Args:
+        config: a :class:`BalanceConfig` (default: the thesis's robot); any of its fields may
+            also be given directly as keyword arguments, e.g. ``step_limit_sagittal=0.09``.
+        disturbance: episode sampler used when ``reset`` gets no explicit episode
+            (:data:`DISTURBANCES`); ``disturbance_params`` are passed to :func:`sample_episode`.
+        reward_weights: overrides of :data:`DEFAULT_REWARD_WEIGHTS`.
+        render_mode: not supported by this backend (``None`` only).
+    """
+
+    metadata = {"render_modes": [], "render_fps": 100}
+
+    def __init__(
+        self,
+        config: BalanceConfig | None = None,
+        disturbance: str = "none",
+        disturbance_params: dict | None = None,
+        reward_weights: dict[str, float] | None = None,
+        render_mode: str | None = None,
+        **config_overrides,
+    ) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode {render_mode!r} is not supported by NaoBalanceLIPM-v0 (use None)")
+        self.config = _make_config(config, config_overrides)
+        if disturbance not in DISTURBANCES:
+            raise ValueError(f"unknown disturbance sampler {disturbance!r}; known: {list(DISTURBANCES)}")
+        self.disturbance = disturbance
+        self.disturbance_params = dict(disturbance_params or {})
+        weights = dict(DEFAULT_REWARD_WEIGHTS)
+        for key, value in (reward_weights or {}).items():
+            if key not in weights:
+                raise ValueError(f"unknown reward term {key!r}; known: {sorted(weights)}")
+            if not math.isfinite(float(value)):
+                raise ValueError(f"reward weight {key!r} must be finite, got {value!r}")
+            weights[key] = float(value)
+        self.reward_weights = weights
+        self.render_mode = None
+        self.backend = LipmBatch(self.config)
+        self.obs_names = self.backend.obs_names
+        self.action_names = ACTION_NAMES
+        c = self.config
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(self.obs_names),), np.float32)
+        lat = c.foot_separation + c.step_limit_lateral
+        self.action_space = gym.spaces.Box(
+            low=np.array([-c.zmp_rate_limit, -c.zmp_rate_limit, -c.step_limit_sagittal, -lat, c.dt], np.float32),
+            high=np.array([c.zmp_rate_limit, c.zmp_rate_limit, c.step_limit_sagittal, lat, c.step_duration_max],
+                          np.float32),  # fmt: skip
+            dtype=np.float32,
+        )
+        self._half = min(c.polygon_x[1] - c.polygon_x[0], c.polygon_y[1] - c.polygon_y[0]) / 2.0
+        self.episode: EpisodeSpec | None = None
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Start an episode: ``options["episode"]`` if given, else one drawn from ``np_random``."""
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"episode"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: ['episode']")
+        if "episode" in options:
+            spec = as_episode(options["episode"])
+        else:
+            spec = sample_episode(self.disturbance, self.np_random, self.config, **self.disturbance_params)
+        self.episode = spec
+        self.backend.reset([spec])
+        obs = self.backend.observe()[0]
+        return obs, {"episode": spec, "time": 0.0}
+
+    def step(self, action):
+        """Apply one action ``(zmp_rate_x, zmp_rate_y, landing_x, landing_y, step_remaining)``."""
+        if self.episode is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=float)
+        if a.shape != (len(ACTION_NAMES),):
+            raise ValueError(f"action must have shape ({len(ACTION_NAMES)},) {ACTION_NAMES}, got {a.shape}")
+        a = validate_actions(a[None, :], 1)
+        elapsed = int(self.backend.elapsed[0])
+        nominal = self.backend.observe()[0][self.backend.index.landing_nominal].astype(float)
+        res = self.backend.step(a)
+        c = self.config
+        terminated = not bool(res.inside[0])
+        w = self.reward_weights
+        planned = (elapsed + int(res.remaining_cycles[0])) * c.dt
+        terms = {
+            "alive": 0.0 if terminated else w["alive"],
+            "zmp_margin": w["zmp_margin"] * float(np.clip(res.margin[0] / self._half, -1.0, 1.0)),
+            "effort": -w["effort"] * float(np.sum(res.u[0] ** 2)),
+            "step_change": -w["step_change"] * float(np.linalg.norm(res.landing[0] - nominal)) / c.step_limit_sagittal,
+            "timing_change": -w["timing_change"] * abs(planned - c.step_duration) / c.step_duration,
+        }
+        obs = self.backend.observe()[0]
+        info = {
+            "time": self.backend.time,
+            "zmp": res.zmp[0].copy(),
+            "zmp_margin": float(res.margin[0]),
+            "reward_terms": terms,
+            "zmp_rate_applied": res.u[0].copy(),
+            "landing_applied": res.landing[0].copy(),
+            "step_remaining_applied": float(res.remaining_cycles[0] * c.dt),
+            "action_clipped": {
+                "zmp_rate": bool(res.u_clipped[0]),
+                "landing": bool(res.landing_clipped[0]),
+                "step_remaining": bool(res.remaining_clipped[0]),
+            },
+            "touchdown": bool(res.touchdown[0]),
+            "push_force": res.push_force[0].copy(),
+            "state_error": res.state_error[0].copy(),
+            "fall_reason": "zmp_outside_support_polygon" if terminated else None,
+        }
+        return obs, float(sum(terms.values())), terminated, False, info
+
+    # ------------------------------------------------------------------ extras
+    def episode_json(self) -> str:
+        """JSON of the current episode's spec."""
+        if self.episode is None:
+            raise RuntimeError("no episode yet: call reset()")
+        return json.dumps(self.episode.to_dict())
