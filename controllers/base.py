@@ -122,6 +122,11 @@ class Controller:
         self.gains = config.gains()
         self.sums = ReferenceSums(self.gains, config.step_cycles)
         self.action_names = ACTION_NAMES
+        ix = self.index
+        self._x_cols = np.concatenate([ix.com, ix.com_vel, ix.zmp])
+        self._time_cols = np.array(
+            [ix.step_elapsed, ix.step_remaining, ix.step_remaining_min, ix.step_remaining_max, ix.step_duration_nominal]
+        )
         self.last_info: dict[str, np.ndarray] = {}
 
     @classmethod
@@ -142,9 +147,8 @@ class Controller:
                 f"{type(self).__name__}.predict expects observations of shape (n_envs, {self.obs_dim}) "
                 f"or ({self.obs_dim},), got {np.shape(observation)}"
             )
-        bad = ~np.isfinite(obs)
-        if bad.any():
-            env_i, col = np.argwhere(bad)[0]
+        if not np.isfinite(obs).all():
+            env_i, col = np.argwhere(~np.isfinite(obs))[0]
             raise ValueError(
                 f"observation entry {self.obs_names[col]!r} of env {env_i} is {obs[env_i, col]!r}: "
                 "observations must be finite"
@@ -170,32 +174,34 @@ class Controller:
         """Decode a float64 observation batch ``(n, obs_dim)``."""
         ix = self.index
         dt = self.config.dt
-        x = np.stack([obs[:, ix.com], obs[:, ix.com_vel], obs[:, ix.zmp]], axis=-1)
-
-        def cycles(col) -> np.ndarray:
-            return np.rint(obs[:, col] / dt).astype(np.int64)
-
+        x = obs[:, self._x_cols].reshape(-1, 3, 2).swapaxes(1, 2)
+        times = np.rint(obs[:, self._time_cols] / dt).astype(np.int64)  # cycles
+        elapsed, remaining, remaining_lo, remaining_hi, step_cycles = times.T
         return Situation(
             x=x,
             p_ref=obs[:, ix.zmp_ref],
             side=np.rint(obs[:, ix.support_side]).astype(np.int64),
-            elapsed=cycles(ix.step_elapsed),
-            remaining=np.maximum(cycles(ix.step_remaining), 1),
+            elapsed=elapsed,
+            remaining=np.maximum(remaining, 1),
             landing=obs[:, ix.landing],
             landing_nominal=obs[:, ix.landing_nominal],
             offsets=obs[:, ix.following],
             landing_lo=obs[:, ix.landing_min],
             landing_hi=obs[:, ix.landing_max],
-            remaining_lo=np.maximum(cycles(ix.step_remaining_min), 1),
-            remaining_hi=np.maximum(cycles(ix.step_remaining_max), 1),
+            remaining_lo=np.maximum(remaining_lo, 1),
+            remaining_hi=np.maximum(remaining_hi, 1),
             polygon_lo=obs[:, ix.polygon_min],
             polygon_hi=obs[:, ix.polygon_max],
-            step_cycles=cycles(ix.step_duration_nominal),
+            step_cycles=step_cycles,
         )
 
     def assemble(self, u: np.ndarray, landing: np.ndarray, remaining_cycles: np.ndarray) -> np.ndarray:
         """Actions ``(n, 5)`` from ZMP rates (n, 2), landings (n, 2) and remaining cycles (n,)."""
-        return np.concatenate([u, landing, (remaining_cycles * self.config.dt)[:, None]], axis=1)
+        out = np.empty((u.shape[0], 5))
+        out[:, 0:2] = u
+        out[:, 2:4] = landing
+        out[:, 4] = remaining_cycles * self.config.dt
+        return out
 
     def step_position(self, sit: Situation, remaining) -> np.ndarray:
         """Landing ``(n, 2)`` that satisfies the non-divergent condition (3.14) with the

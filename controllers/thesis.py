@@ -77,82 +77,94 @@ class ThesisController(Controller):
         self.alpha = float(alpha)
         self.beta = float(beta)
         self.penalty = float(penalty)
-        n_cand = config.step_cycles_max
-        self._offsets_k = np.arange(n_cand)
+        self._offsets_k = np.arange(config.step_cycles_max)
+        self._poly_mid = np.array([sum(config.polygon_x), sum(config.polygon_y)]) / 2.0
+        self._poly_half = np.array([config.polygon_x[1] - config.polygon_x[0], config.polygon_y[1] - config.polygon_y[0]]) / 2.0
+        # per-candidate tables, row s: [kappa/r, (m_nom - m')/r, J2/r^2, (p_ref - last)/r,
+        # P[s], P[N] - P[s], tail_1(s) .. tail_nf(s)]; with r the residual of the
+        # nominal plan, D = beta |a|^2 + alpha b^2: kappa = beta r / D, m' = m_nom - alpha b r / D,
+        # J2 = alpha beta r^2 / D, last = p_ref - kappa dt sum_j a_j
         rs = self.sums
         s_all = np.arange(rs.n + 1)
-        s_all[0] = 1
-        self._h_p = rs.h_p(s_all)
-        self._sum_a = rs.sum_a(s_all)
+        s_all[0] = 1  # row 0 is never a candidate
+        b = rs.P[rs.n] - rs.P[s_all]
+        den = self.beta * rs.h_p(s_all) + self.alpha * b**2
+        tails = rs.tail_table(rs.P, config.n_following)
+        self._tables = np.column_stack(
+            [self.beta / den, self.alpha * b / den, self.alpha * self.beta / den,
+             self.beta * rs.sum_a(s_all) / den, rs.P[s_all], b, tails]
+        )  # fmt: skip
+        self._tables.setflags(write=False)
 
     def solve(self, sit: Situation, candidates: np.ndarray):
         """Closed-form optimum per plane for candidate durations ``(n, K)``.
 
         Returns a dict of ``(n, K, 2)`` arrays ``kappa`` (rate-profile scale, see
-        :mod:`nao_balance_env.planning`), ``landing`` (m), ``J2``, ``last_zmp`` (m) and the
-        ``(n, K)`` arrays ``a_norm2`` and ``b``.
+        :mod:`nao_balance_env.planning`), ``landing`` (m), ``J2``, ``last_zmp`` (m) and ``r``
+        (the non-divergent residual of the nominal-landing, constant-ZMP plan, m).
         """
-        rs = self.sums
-        s = candidates
-        ps = rs.P[s]
-        b = rs.P[rs.n] - ps  # (n, K)
-        a2 = self._h_p[s]
-        s3 = s[..., None]
-        base = (sit.x @ self.gains.closed_loop_row)[:, None, :]  # (n, 1, 2)
-        cbar = base + sit.p_ref[:, None, :] * ps[..., None] + rs.following(rs.P, s3, sit.offsets[:, None, :, :])
-        m_nom = sit.landing_nominal[:, None, :]
-        r = b[..., None] * m_nom + cbar
-        den = self.beta * a2[..., None] + self.alpha * b[..., None] ** 2
-        kappa = self.beta * r / den
-        landing = m_nom - self.alpha * r * b[..., None] / den
-        j2 = self.alpha * self.beta * r * r / den
-        last = sit.p_ref[:, None, :] - kappa * self._sum_a[s][..., None]
+        tab = self._tables[candidates]  # (n, K, 6 + n_following)
+        # r = C(A - B G_x) x + p_ref P[s] + m_nom (P[N] - P[s]) + sum_n F_n tail_n(s)
+        coef = np.concatenate(
+            [sit.p_ref[:, None, :], sit.landing_nominal[:, None, :], np.swapaxes(sit.offsets, 1, 2)], axis=1
+        )  # (n, 2 + n_following, 2)
+        r = (sit.x @ self.gains.closed_loop_row)[:, None, :] + np.matmul(tab[..., 4:], coef)
         return {
-            "kappa": kappa,
-            "landing": landing,
-            "J2": j2,
-            "last_zmp": last,
-            "a_norm2": a2,
-            "b": b,
+            "kappa": r * tab[..., 0:1],
+            "landing": sit.landing_nominal[:, None, :] - r * tab[..., 1:2],
+            "J2": r * r * tab[..., 2:3],
+            "last_zmp": sit.p_ref[:, None, :] - r * tab[..., 3:4],
+            "r": r,
         }
 
-    def act(self, sit: Situation) -> np.ndarray:
-        """One decision per env: evaluate all candidates, pick the least penalised ``J2``."""
-        n = sit.x.shape[0]
-        cand = sit.remaining_lo[:, None] + self._offsets_k[None, :]
-        valid = cand <= sit.remaining_hi[:, None]
-        cand = np.minimum(cand, sit.remaining_hi[:, None])
-        sol = self.solve(sit, cand)
-        lo = sit.polygon_lo[:, None, :]
-        hi = sit.polygon_hi[:, None, :]
-        zmp_bad = np.any((sol["last_zmp"] < lo) | (sol["last_zmp"] > hi), axis=-1)
-        land = sol["landing"]
-        llo = sit.landing_lo[:, None, :]
-        lhi = sit.landing_hi[:, None, :]
-        land_bad = np.any((land < llo - _TOL) | (land > lhi + _TOL), axis=-1)
-        energy = sol["J2"].sum(axis=-1)
-        cost = energy + self.penalty * (zmp_bad.astype(float) + land_bad.astype(float))
-        cost = np.where(valid, cost, np.inf)
-        best = np.argmin(cost, axis=1)
-        rows = np.arange(n)
-        s_best = cand[rows, best]
-        kappa = sol["kappa"][rows, best]
-        landing = np.clip(land[rows, best], sit.landing_lo, sit.landing_hi)
-        u = self.law(sit, sit.p_ref, kappa, s_best, landing)
+    @property
+    def last_info(self) -> dict:
+        """Diagnostics of the last decision, per env: chosen remaining cycles, landing (clipped
+        and unclipped), ``kappa``, ``J2``, which constraint classes the choice violates,
+        ``n_feasible`` candidates, the duration ``J2`` alone would pick and whether the polygon
+        or a step limit excluded it (the active constraint), the last current-step ZMP (m)."""
+        if self._decision is None:
+            return {}
+        rows, best, cand, valid, energy, zmp_bad, land_bad, sol, s_best, kappa, landing, free = self._decision
         free_best = np.argmin(np.where(valid, energy, np.inf), axis=1)
-        self.last_info = {
+        return {
             "remaining_cycles": s_best,
             "landing": landing,
-            "landing_unclipped": land[rows, best],
+            "landing_unclipped": free,
             "kappa": kappa,
             "J2": energy[rows, best],
             "zmp_violation": zmp_bad[rows, best],
             "landing_violation": land_bad[rows, best],
             "n_feasible": np.sum(valid & ~zmp_bad & ~land_bad, axis=1),
-            # the duration J2 alone would pick, and what excluded it when it differs
             "unconstrained_remaining_cycles": cand[rows, free_best],
             "excluded_by_polygon": zmp_bad[rows, free_best] & (free_best != best),
             "excluded_by_step_limit": land_bad[rows, free_best] & (free_best != best),
             "last_zmp": sol["last_zmp"][rows, best],
         }
+
+    @last_info.setter
+    def last_info(self, value) -> None:  # the base class initialises it
+        self._decision = None
+
+    def act(self, sit: Situation) -> np.ndarray:
+        """One decision per env: evaluate all candidates, pick the least penalised ``J2``."""
+        n = sit.x.shape[0]
+        cand = sit.remaining_lo[:, None] + self._offsets_k
+        valid = cand <= sit.remaining_hi[:, None]
+        np.minimum(cand, sit.remaining_hi[:, None], out=cand)
+        sol = self.solve(sit, cand)
+        # the polygon is static configuration: (4.23) checked against its centre and half-size
+        zmp_bad = (np.abs(sol["last_zmp"] - self._poly_mid) > self._poly_half).any(axis=-1)
+        land = sol["landing"]
+        land_bad = ((land < sit.landing_lo[:, None, :] - _TOL) | (land > sit.landing_hi[:, None, :] + _TOL)).any(axis=-1)
+        energy = sol["J2"].sum(axis=-1)
+        cost = np.where(valid, energy + self.penalty * (zmp_bad.astype(float) + land_bad), np.inf)
+        best = np.argmin(cost, axis=1)
+        rows = np.arange(n)
+        s_best = cand[rows, best]
+        kappa = sol["kappa"][rows, best]
+        free_landing = land[rows, best]
+        landing = np.clip(free_landing, sit.landing_lo, sit.landing_hi)
+        u = self.law(sit, sit.p_ref, kappa, s_best, landing)
+        self._decision = (rows, best, cand, valid, energy, zmp_bad, land_bad, sol, s_best, kappa, landing, free_landing)
         return self.assemble(u, landing, s_best)

@@ -4,7 +4,8 @@
 (:class:`~nao_balance_env.backends.lipm.LipmBatch` with a batch of one). Physics lives in the
 backend; this module turns its step into ``(obs, reward, terminated, truncated, info)``:
 
-* termination: the ZMP leaves the support polygon (the thesis's fall criterion);
+* termination: the ZMP leaves the support polygon (the thesis's fall criterion; by default the ZMP
+  the control produces, before injected state errors, see ``zmp_check``);
 * truncation: only by the ``TimeLimit`` wrapper that ``gym.make`` adds (``max_episode_steps``);
 * reward: the sum of the terms in ``info["reward_terms"]`` — ``alive`` (1 per cycle survived),
   ``zmp_margin`` (``w * clip(margin / smallest polygon half-size, -1, 1)``), ``effort``
@@ -115,6 +116,9 @@ class NaoBalanceLIPMEnv(gym.Env):
             (:data:`DISTURBANCES`); ``disturbance_params`` are passed to :func:`sample_episode`.
         reward_weights: overrides of :data:`DEFAULT_REWARD_WEIGHTS`.
         render_mode: not supported by this backend (``None`` only).
+        zmp_check: which ZMP the fall criterion judges, ``"controlled"`` (the ZMP the control
+            produces, before injected state errors; default) or ``"disturbed"`` (after them);
+            see :mod:`nao_balance_env.backends.lipm`.
     """
 
     metadata = {"render_modes": [], "render_fps": 100}
@@ -126,6 +130,7 @@ class NaoBalanceLIPMEnv(gym.Env):
         disturbance_params: dict | None = None,
         reward_weights: dict[str, float] | None = None,
         render_mode: str | None = None,
+        zmp_check: str = "controlled",
         **config_overrides,
     ) -> None:
         if render_mode is not None:
@@ -144,7 +149,7 @@ class NaoBalanceLIPMEnv(gym.Env):
             weights[key] = float(value)
         self.reward_weights = weights
         self.render_mode = None
-        self.backend = LipmBatch(self.config)
+        self.backend = LipmBatch(self.config, zmp_check=zmp_check)
         self.obs_names = self.backend.obs_names
         self.action_names = ACTION_NAMES
         c = self.config
@@ -185,7 +190,7 @@ class NaoBalanceLIPMEnv(gym.Env):
             raise ValueError(f"action must have shape ({len(ACTION_NAMES)},) {ACTION_NAMES}, got {a.shape}")
         a = validate_actions(a[None, :], 1)
         elapsed = int(self.backend.elapsed[0])
-        nominal = self.backend.observe()[0][self.backend.index.landing_nominal].astype(float)
+        nominal = self.backend.nominal_landing()[0]
         res = self.backend.step(a)
         c = self.config
         terminated = not bool(res.inside[0])

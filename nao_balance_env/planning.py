@@ -55,6 +55,8 @@ class ReferenceSums:
         self.SQ = np.concatenate([[0.0], np.cumsum(q[:-1])])
         self.SPP = np.concatenate([[0.0], np.cumsum(p[:-1] ** 2)])
         self.SPQ = np.concatenate([[0.0], np.cumsum(p[:-1] * q[:-1])])
+        self._tails: dict = {}
+        self._law_tables: dict = {}
 
     # --------------------------------------------------------------- per-s tables
     def h_p(self, s) -> np.ndarray:
@@ -85,8 +87,19 @@ class ReferenceSums:
         """
         s = np.asarray(s)
         n_f = np.shape(offsets)[-1]
-        ends = np.minimum(s[..., None] + self.step_cycles * np.arange(1, n_f + 1), self.n)
-        return np.sum(np.asarray(offsets) * (table[self.n] - table[ends]), axis=-1)
+        return np.sum(np.asarray(offsets) * self.tail_table(table, n_f)[s], axis=-1)
+
+    def tail_table(self, table: np.ndarray, n_following: int) -> np.ndarray:
+        """``T[s, n-1] = W[N] - W[min(s + n s_nom, N)]`` for ``s = 0..N``, cached: ``(N+1, n_following)``."""
+        key = (id(table), n_following)
+        cached = self._tails.get(key)
+        if cached is None:
+            s = np.arange(self.n + 1)[:, None]
+            ends = np.minimum(s + self.step_cycles * np.arange(1, n_following + 1), self.n)
+            cached = table[self.n] - table[ends]
+            cached.setflags(write=False)
+            self._tails[key] = cached
+        return cached
 
     # --------------------------------------------------------------- plan sums
     def weighted(self, table: np.ndarray, h: np.ndarray, p0, kappa, s, m, offsets) -> np.ndarray:
@@ -100,8 +113,27 @@ class ReferenceSums:
         )
 
     def control(self, x, p0, kappa, s, m, offsets) -> np.ndarray:
-        """Preview law (3.8) ``u(k)`` (m/s) for a plan; ``x`` is ``(..., 3)``."""
-        ff = self.weighted(self.Q, self.h_q(s), p0, kappa, s, m, offsets)
+        """Preview law (3.8) ``u(k)`` (m/s) for a plan; ``x`` is ``(..., 3)``.
+
+        Same value as ``-x G_x + weighted(Q, h_q(s), ...)``, from one cached table row per ``s``.
+        """
+        offsets = np.asarray(offsets, dtype=float)
+        n_f = offsets.shape[-1]
+        tab = self._law_tables.get(n_f)
+        if tab is None:
+            s_all = np.arange(self.n + 1)
+            tab = np.column_stack(
+                [self.Q[s_all], -self.h_q(s_all), self.Q[self.n] - self.Q[s_all], self.tail_table(self.Q, n_f)]
+            )
+            tab.setflags(write=False)
+            self._law_tables[n_f] = tab
+        row = tab[np.asarray(s)]
+        ff = (
+            np.asarray(p0) * row[..., 0]
+            + np.asarray(kappa) * row[..., 1]
+            + np.asarray(m) * row[..., 2]
+            + np.sum(offsets * row[..., 3:], axis=-1)
+        )
         return -(np.asarray(x) @ self.gains.G_x) + ff
 
     def residual(self, x, p0, kappa, s, m, offsets) -> np.ndarray:

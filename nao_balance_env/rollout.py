@@ -52,13 +52,14 @@ def run_batch(
     specs: Sequence[EpisodeSpec],
     n_cycles: int,
     record: bool = False,
+    zmp_check: str = "controlled",
 ) -> BatchResult:
     """Run ``controller`` on every spec for ``n_cycles`` cycles and score each episode.
 
     Episodes keep running after a fall (their outcome is fixed at the first exit) so that the
     batch stays rectangular; traces, if recorded, cover the whole run.
     """
-    sim = LipmBatch(config)
+    sim = LipmBatch(config, zmp_check=zmp_check)
     sim.reset(specs)
     n = sim.n
     alive = np.ones(n, bool)

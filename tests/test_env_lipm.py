@@ -187,3 +187,16 @@ def test_no_shared_state_between_envs():
         o1, *_ = e1.step(ctl.predict(o1)[0])
         r1, *_ = ref.step(ctl.predict(r1)[0])
     assert o1.tobytes() == r1.tobytes()
+
+
+def test_zmp_check_modes():
+    """An injected ZMP error is judged only with zmp_check='disturbed'."""
+    spec = EpisodeSpec(state_errors=(StateError(3, zmp=(0.0, 0.05)),))
+    for mode, falls in (("controlled", False), ("disturbed", True)):
+        env = gym.make("NaoBalanceLIPM-v0", zmp_check=mode)
+        ctl = controllers.make("nominal", env)
+        obs, infos = _rollout(env, ctl, 50, options={"episode": spec})
+        assert (infos[-1]["fall_reason"] is not None) == falls
+        assert abs(obs[3, 5] - 0.05) < 1e-3  # the observed ZMP carries the error in both modes
+    with pytest.raises(ValueError, match="zmp_check"):
+        gym.make("NaoBalanceLIPM-v0", zmp_check="sometimes")

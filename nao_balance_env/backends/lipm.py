@@ -16,6 +16,14 @@ before a touchdown switches the support foot. At a touchdown the new step's refe
 the new foot's centre while the ZMP itself is still at the old foot: the jump is made by the
 next action (the preview law), as ``DESIGN.md`` §4 describes.
 
+Fall criterion (``zmp_check``): by default (``"controlled"``) the ZMP judged at each cycle is
+the one the robot *produces*, ``p(k+1) = C (A x(k) + B u(k) + B_accel a(k))``, before the state
+errors scheduled for cycle ``k+1`` are added: an injected ZMP error is an error of the state that
+the controller must correct (the thesis's protocols, Sec. 5.1, judge the output ZMP of the
+control). Pushes act through the dynamics and are judged either way. ``"disturbed"`` judges the
+ZMP after the injected error instead (stricter: any plan that uses the last millimetres of the
+polygon then fails under ZMP noise).
+
 Initial state: every episode starts at a step boundary on the nominal gait's periodic orbit
 (:func:`periodic_initial_state`), so that the undisturbed walk is steady from cycle 0.
 """
@@ -121,9 +129,17 @@ class LipmStep:
 
 
 class LipmBatch:
-    """``n`` point-mass episodes stepped together (SI units; world frame x forward, y left)."""
+    """``n`` point-mass episodes stepped together (SI units; world frame x forward, y left).
 
-    def __init__(self, config: BalanceConfig) -> None:
+    Args:
+        config: the static configuration.
+        zmp_check: ``"controlled"`` (default) or ``"disturbed"``, see the module docstring.
+    """
+
+    def __init__(self, config: BalanceConfig, zmp_check: str = "controlled") -> None:
+        if zmp_check not in ("controlled", "disturbed"):
+            raise ValueError(f"zmp_check must be 'controlled' or 'disturbed', got {zmp_check!r}")
+        self.zmp_check = zmp_check
         self.config = config
         self.gains = config.gains()
         self.obs_names = observation_names(config.n_following)
@@ -229,10 +245,11 @@ class LipmBatch:
         self.p_cmd = x[:, :, 2].copy()
         k += 1
         err = self._errors[:, k] if k < self._horizon else np.zeros((self.n, 2, 3))
+        produced = x[:, :, 2] - self.foot
         x = x + err
         self.x = x
         self.cycle = k
-        zmp = x[:, :, 2] - self.foot
+        zmp = produced if self.zmp_check == "controlled" else x[:, :, 2] - self.foot
         margin = polygon_margin(zmp, c.polygon_x, c.polygon_y)
         self.landing = landing.copy()
         self.remaining = remaining - 1
@@ -262,6 +279,10 @@ class LipmBatch:
         )
 
     # ------------------------------------------------------------------ named quantities
+    def nominal_landing(self) -> np.ndarray:
+        """(n, 2) nominal landing of the current step, support-foot frame (m)."""
+        return self._by_side(self._nominal, self.side)
+
     @property
     def com_world(self) -> np.ndarray:
         """(n, 2) CoM position in the world frame (m)."""
