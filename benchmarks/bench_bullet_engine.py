@@ -1,0 +1,127 @@
+"""Cost and accuracy of the PyBullet Nao walking engine.
+
+Prints (1) the real-time factor of the walking engine on one core, (2) the ratio of its cost to
+the raw ``stepSimulation`` cost of the same substeps, and (3) whether push outcomes with the
+chosen substeps agree with a 1 kHz reference (10 substeps, 50 solver iterations).
+
+    PYTHONPATH=. python3 benchmarks/bench_bullet_engine.py [--seconds 20] [--no-push]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import pybullet
+
+from nao_balance_env.backends.bullet.engine import BulletConfig, NaoBulletBackend
+from nao_balance_env.backends.bullet.reference import NominalWalk, run_nominal_walk
+
+REFERENCE = dict(substeps=10, solver_iterations=50)
+
+
+def cost(config: BulletConfig, seconds: float) -> dict:
+    """Wall time per control cycle of the engine, and the part spent inside stepSimulation."""
+    walk = NominalWalk(step_length=0.03)
+    b = NaoBulletBackend(config)
+    t0 = time.perf_counter()
+    log = run_nominal_walk(b, walk, seconds)
+    total = time.perf_counter() - t0
+    n = len(log["t"])
+    # second identical run with stepSimulation timed (the run is deterministic)
+    raw = [0.0]
+    orig = pybullet.stepSimulation
+
+    def timed(*args, **kwargs):
+        t = time.perf_counter()
+        out = orig(*args, **kwargs)
+        raw[0] += time.perf_counter() - t
+        return out
+
+    pybullet.stepSimulation = timed
+    try:
+        t0 = time.perf_counter()
+        run_nominal_walk(b, walk, seconds)
+        total2 = time.perf_counter() - t0
+    finally:
+        pybullet.stepSimulation = orig
+        b.close()
+    # the nominal plan (preview law, reference) is the caller's cost, not the engine's: time it
+    gains_walk = NominalWalk(step_length=0.03)
+    x = np.zeros((2, 3))
+    t0 = time.perf_counter()
+    for k in range(n):
+        gains_walk.action(k, x)
+    plan = time.perf_counter() - t0
+    return {
+        "cycles": n,
+        "fell_at": log["fell_at"],
+        "total_per_cycle": total / n,
+        "plan_per_cycle": plan / n,
+        "raw_per_cycle": raw[0] / n,
+        "total2_per_cycle": total2 / n,
+    }
+
+
+def push_outcome(config: BulletConfig, direction, impulse: float, at: float = 2.36, duration: float = 0.1):
+    """Fall time (s or None) and CoM trace after a torso push of ``impulse`` N s."""
+    walk = NominalWalk(step_length=0.03)
+    b = NaoBulletBackend(config)
+    b.reset(walk.first_support, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+    force = np.asarray(direction, dtype=float) * impulse / duration
+    k_push, k_end = int(round(at / walk.dt)), int(round((at + 1.5) / walk.dt))
+    trace, fell = [], None
+    for k in range(k_end):
+        if k == k_push:
+            b.push(force, duration)
+        b.step(walk.action(k, b.lipm_state_support))
+        if k >= k_push:
+            trace.append(b.true_com[:2].copy())
+        if b.fallen:
+            fell = (k + 1) * walk.dt
+            break
+    b.close()
+    return fell, np.array(trace)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per cost run")
+    ap.add_argument("--no-push", action="store_true", help="skip the 1 kHz push comparison")
+    args = ap.parse_args()
+    default = BulletConfig()
+    print(f"engine config: substeps={default.substeps} (physics dt {default.physics_dt * 1e3:.2f} ms), "
+          f"solver_iterations={default.solver_iterations}")
+    for name, cfg in (("default", default), ("1 kHz reference", BulletConfig(**REFERENCE))):
+        c = cost(cfg, args.seconds)
+        rtf = cfg.dt / c["total_per_cycle"]
+        print(f"[{name}] {c['cycles']} cycles, fell_at={c['fell_at']}")
+        print(f"  engine wall time per 10 ms cycle: {c['total_per_cycle'] * 1e3:.3f} ms -> real-time factor "
+              f"{rtf:.2f}x per core (goal >= 10x)")
+        print(f"  raw stepSimulation of the same {cfg.substeps} substeps: {c['raw_per_cycle'] * 1e3:.3f} ms/cycle; "
+              f"engine / raw = {c['total2_per_cycle'] / c['raw_per_cycle']:.3f} (goal <= 1.3; "
+              f"timed run {c['total2_per_cycle'] * 1e3:.3f} ms/cycle incl. the caller's nominal plan "
+              f"{c['plan_per_cycle'] * 1e3:.3f} ms/cycle)")
+        print(f"  engine without the caller's plan / raw = "
+              f"{(c['total2_per_cycle'] - c['plan_per_cycle']) / c['raw_per_cycle']:.3f}")
+    if args.no_push:
+        return
+    print("push outcomes, default vs 1 kHz reference (torso push 0.1 s at t = 2.36 s, walking 30 mm/step):")
+    agree = total = 0
+    for direction, label in (((1, 0, 0), "+x"), ((-1, 0, 0), "-x"), ((0, 1, 0), "+y"), ((0, -1, 0), "-y")):
+        for impulse in (0.5, 1.0, 2.0, 3.0):
+            f1, tr1 = push_outcome(default, direction, impulse)
+            f2, tr2 = push_outcome(BulletConfig(**REFERENCE), direction, impulse)
+            m = min(len(tr1), len(tr2))
+            dev = float(np.abs(tr1[:m] - tr2[:m]).max()) if m else float("nan")
+            same = (f1 is None) == (f2 is None)
+            agree += same
+            total += 1
+            print(f"  {label} {impulse:.1f} N s: fell default={f1} reference={f2} "
+                  f"{'agree' if same else 'DISAGREE'}; max CoM difference over 1.5 s {dev * 1e3:.1f} mm")
+    print(f"push outcomes (fall / no fall) agree in {agree} of {total} cases")
+
+
+if __name__ == "__main__":
+    main()

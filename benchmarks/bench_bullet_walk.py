@@ -1,0 +1,44 @@
+"""Issue-5 walking figures: 60 s forward (30 mm / 250 ms) and 60 s in place, nominal plan.
+
+Prints fall time, ZMP (CoP) vs reference RMS and CoM desired-vs-measured RMS per plane, worst
+support-sole tilt and slide per step, for the default engine config (or ``--reference`` for
+the 1 kHz physics).
+
+    PYTHONPATH=. python3 benchmarks/bench_bullet_walk.py [--seconds 60] [--reference]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from nao_balance_env.backends.bullet.engine import BulletConfig, NaoBulletBackend
+from nao_balance_env.backends.bullet.reference import NominalWalk, run_nominal_walk, tracking_summary
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--reference", action="store_true", help="1 kHz physics (10 substeps, 50 iterations)")
+    args = ap.parse_args()
+    cfg = BulletConfig(substeps=10, solver_iterations=50) if args.reference else BulletConfig()
+    print(f"config: substeps={cfg.substeps}, solver_iterations={cfg.solver_iterations}, "
+          f"joint_time_constant={cfg.joint_time_constant} s, com_height={cfg.com_height} m")
+    for label, step in (("forward 30 mm/step", 0.03), ("in place", 0.0)):
+        b = NaoBulletBackend(cfg)
+        t0 = time.perf_counter()
+        log = run_nominal_walk(b, NominalWalk(step_length=step), args.seconds)
+        wall = time.perf_counter() - t0
+        b.close()
+        s = tracking_summary(log)
+        print(f"[{label}] simulated {s['duration']:.2f} s in {wall:.1f} s wall; fell_at={s['fell_at']}")
+        print(f"  ZMP (CoP) - reference RMS  x {s['zmp_rms'][0] * 1e3:.1f} mm, y {s['zmp_rms'][1] * 1e3:.1f} mm"
+              " (goal < 10)")
+        print(f"  CoM measured - desired RMS x {s['com_rms'][0] * 1e3:.2f} mm, y {s['com_rms'][1] * 1e3:.2f} mm"
+              " (goal < 5)")
+        print(f"  support sole: max tilt {s['max_sole_tilt_deg']:.2f} deg (goal < 2), "
+              f"max slide per step {s['max_sole_slide'] * 1e3:.2f} mm (goal < 2)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,652 @@
+"""PyBullet Nao H25 with a ZMP preview-control walking engine and sensing.
+
+:class:`NaoBulletBackend` owns one PyBullet ``DIRECT`` client (several can live in one
+process; every call passes its ``physicsClientId``). One :meth:`~NaoBulletBackend.step` is one
+10 ms control cycle driven by the env action of ``DESIGN.md`` §5::
+
+    action = [u_x, u_y, landing_x, landing_y, remaining_time]
+
+``u`` is the ZMP rate per plane (m/s), ``landing`` the swing foot's touchdown position relative
+to the support foot (m, x forward, y left; feet are parallel, yaw 0), ``remaining_time`` the
+time left in the current step (s) counted from the start of this cycle. A value of at most
+1.5 cycles means the swing foot lands at the end of this cycle; support switches instantly
+(no double support, as in the thesis).
+
+Per cycle the engine
+
+1. forms the estimated LIPM state ``x_hat = x_d + L (x_meas - x_d)`` per plane (``L`` is
+   :attr:`BulletConfig.state_feedback`; measured CoM, CoM velocity and CoP),
+2. advances the desired state ``x_d(k+1) = A x_hat(k) + B u`` (exact LIPM discretisation of
+   :mod:`nao_balance_env.lipm`),
+3. re-plans the swing foot (:class:`~.swing.SwingTrajectory`) to the landing point,
+4. finds the torso position whose full-body CoM (FK of the model, legs from IK) equals the
+   desired CoM at the constant height ``com_height`` (fixed-point iteration warm-started
+   from the previous cycle), torso upright, feet flat,
+5. solves the analytic leg IK, limits the joint speed to the Nao's velocity limits, and
+6. runs ``substeps`` physics steps with position-controlled joints (effort limits as maximum
+   motor forces), interpolating the joint targets linearly over the substeps, then senses.
+
+Frames: "world" is PyBullet's; the ground is ``z = 0``. Quantities named ``*_support`` are in
+the support-foot frame (origin at the support foot centre, axes parallel to world).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+import pybullet as p
+
+from ...lipm import preview_gains
+from .kinematics import FOOT_OFFSET, Kinematics
+from .model import (
+    HELD_UPPER_BODY_ANGLES,
+    LEG_JOINTS,
+    RIGID_UPPER_URDF_PATH,
+    URDF_PATH,
+    load_model,
+)
+from .swing import SwingTrajectory
+
+__all__ = ["LEFT", "RIGHT", "BulletConfig", "NaoBulletBackend"]
+
+LEFT = 1
+"""Support-side code of the left foot (same as :mod:`nao_balance_env.config`)."""
+RIGHT = -1
+"""Support-side code of the right foot."""
+
+_SIDE_NAME = {LEFT: "left", RIGHT: "right"}
+
+
+@dataclass(frozen=True)
+class BulletConfig:
+    """Static configuration of the PyBullet Nao and its walking engine (SI units).
+
+    Attributes:
+        dt: control cycle (s).
+        substeps: physics steps per control cycle (physics step ``dt / substeps``).
+        solver_iterations: PyBullet constraint-solver iterations per physics step.
+        com_height: constant CoM height above the ground (m), the LIPM ``z_h``.
+        gravity: gravitational acceleration (m/s^2).
+        swing_height: apex of the swing sole above the ground (m).
+        landing_lead: cycles before the end of the step at which the swing sole reaches the
+            ground. The ZOH LIPM ramps the ZMP from the old to the new foot during the last
+            cycle of a step, so the new foot must already be on the ground then (1 cycle).
+        state_feedback: gains ``L = (L_c, L_v, L_p)`` blending measured into desired state for
+            the estimate ``x_hat`` (0: desired state only; 1: measured only).
+        com_iterations: full-body CoM correction iterations per cycle (warm-started).
+        joint_time_constant: time constant (s) of the joint position servo; PyBullet's
+            ``positionGain`` is ``physics_dt / joint_time_constant`` so the servo does not
+            change with ``substeps``.
+        velocity_gain: PyBullet ``velocityGain`` (weight of the target-velocity feedforward).
+        rigid_upper_body: if True, head and arms are fixed joints at the held angles
+            (:data:`~.model.RIGID_UPPER_URDF_PATH`, faster); else all 24 joints are motors.
+        effort_scale: multiplies the Nao's joint effort limits (1: the data's values).
+        ground_friction: lateral friction of the ground (the sole's is in the URDF).
+        contact_stiffness, contact_damping: sole contact stiffness (N/m) and damping (N s/m)
+            per contact point, modelling the rubber sole; 0 keeps Bullet's rigid contact.
+        com_noise, com_vel_noise, zmp_noise: standard deviations of the Gaussian sensor noise
+            added to the measured CoM (m), CoM velocity (m/s) and ZMP (m) when a generator is
+            given to :meth:`NaoBulletBackend.reset`.
+        sensor_delay: delay of the measurements in control cycles (0: none).
+        fall_height: a torso frame below this height (m) counts as a fall.
+        fall_tilt: a torso tilt above this angle from vertical (rad) counts as a fall.
+    """
+
+    dt: float = 0.01
+    substeps: int = 8
+    solver_iterations: int = 30
+    com_height: float = 0.255
+    gravity: float = 9.81
+    swing_height: float = 0.015
+    landing_lead: int = 1
+    state_feedback: tuple = (0.0, 0.0, 0.0)
+    com_iterations: int = 1
+    joint_time_constant: float = 0.02
+    velocity_gain: float = 1.0
+    rigid_upper_body: bool = True
+    effort_scale: float = 1.0
+    ground_friction: float = 1.0
+    contact_stiffness: float = 0.0
+    contact_damping: float = 0.0
+    com_noise: float = 0.0
+    com_vel_noise: float = 0.0
+    zmp_noise: float = 0.0
+    sensor_delay: int = 0
+    fall_height: float = 0.2
+    fall_tilt: float = 0.6
+
+    def __post_init__(self):
+        for name in ("dt", "com_height", "gravity", "fall_height", "fall_tilt", "joint_time_constant"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"BulletConfig.{name} must be a finite positive number, got {v!r}")
+        for name in ("substeps", "solver_iterations", "com_iterations"):
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ValueError(f"BulletConfig.{name} must be an integer >= 1, got {v!r}")
+        if int(self.landing_lead) != self.landing_lead or self.landing_lead < 0:
+            raise ValueError(f"BulletConfig.landing_lead must be an integer >= 0, got {self.landing_lead!r}")
+        if int(self.sensor_delay) != self.sensor_delay or self.sensor_delay < 0:
+            raise ValueError(f"BulletConfig.sensor_delay must be an integer >= 0, got {self.sensor_delay!r}")
+        if len(self.state_feedback) != 3 or not all(0.0 <= float(v) <= 1.0 for v in self.state_feedback):
+            raise ValueError(f"BulletConfig.state_feedback must be three gains in [0, 1], got {self.state_feedback!r}")
+        for name in ("contact_stiffness", "contact_damping", "effort_scale", "swing_height", "com_noise", "com_vel_noise", "zmp_noise", "ground_friction"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"BulletConfig.{name} must be a finite number >= 0, got {v!r}")
+
+    @property
+    def physics_dt(self) -> float:
+        """Physics time step (s)."""
+        return self.dt / self.substeps
+
+    @property
+    def position_gain(self) -> float:
+        """PyBullet ``positionGain`` of the joint motors (dimensionless, per physics step)."""
+        return min(1.0, self.physics_dt / self.joint_time_constant)
+
+
+@dataclass
+class _Measurement:
+    com: np.ndarray
+    com_vel: np.ndarray
+    zmp: np.ndarray | None
+    contact: dict = field(default_factory=dict)
+
+
+class NaoBulletBackend:
+    """A simulated Nao H25 in PyBullet walking on ZMP preview control.
+
+    Args:
+        config: :class:`BulletConfig` (default values if omitted).
+
+    Named quantities (world frame unless stated): :attr:`com`, :attr:`com_vel`, :attr:`zmp`,
+    :attr:`support_side`, :attr:`support_foot_position`, :attr:`foot_poses`,
+    :attr:`lipm_state` (estimate, per plane), :attr:`desired_state`, :attr:`torso_pose`,
+    :attr:`fallen`, :attr:`time`.
+    """
+
+    def __init__(self, config: BulletConfig | None = None):
+        self.config = config or BulletConfig()
+        self.kin = Kinematics(upper_body_angles=HELD_UPPER_BODY_ANGLES)
+        self.gains = preview_gains(dt=self.config.dt, com_height=self.config.com_height, gravity=self.config.gravity)
+        self._A = np.asarray(self.gains.A)
+        self._B = np.asarray(self.gains.B)
+        self.client = p.connect(p.DIRECT)
+        if self.client < 0:
+            raise RuntimeError("could not connect a PyBullet DIRECT client")
+        self.robot = -1
+        self.ground = -1
+        self._rng = None
+        self.reset()
+
+    # ------------------------------------------------------------------ lifecycle
+    def close(self) -> None:
+        """Disconnect the PyBullet client (idempotent)."""
+        if self.client is not None and self.client >= 0:
+            try:
+                p.disconnect(physicsClientId=self.client)
+            except p.error:
+                pass
+        self.client = -1
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+    def _build_world(self) -> None:
+        cid = self.client
+        cfg = self.config
+        p.resetSimulation(physicsClientId=cid)
+        p.setGravity(0, 0, -cfg.gravity, physicsClientId=cid)
+        p.setPhysicsEngineParameter(
+            fixedTimeStep=cfg.physics_dt,
+            numSolverIterations=cfg.solver_iterations,
+            numSubSteps=0,
+            deterministicOverlappingPairs=1,
+            physicsClientId=cid,
+        )
+        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
+        self.ground = p.createMultiBody(0, plane, physicsClientId=cid)
+        p.changeDynamics(self.ground, -1, lateralFriction=cfg.ground_friction, physicsClientId=cid)
+        path = RIGID_UPPER_URDF_PATH if cfg.rigid_upper_body else URDF_PATH
+        self.robot = p.loadURDF(
+            str(path), [0, 0, 0.5], flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid
+        )
+        rid = self.robot
+        n = p.getNumJoints(rid, physicsClientId=cid)
+        self._n_links = n
+        self._joint_index = {}
+        self._link_index = {}
+        for i in range(n):
+            info = p.getJointInfo(rid, i, physicsClientId=cid)
+            self._joint_index[info[1].decode()] = i
+            self._link_index[info[12].decode()] = i
+        self._leg_idx = {s: [self._joint_index[nm] for nm in LEG_JOINTS[s]] for s in ("left", "right")}
+        self._leg_all = self._leg_idx["left"] + self._leg_idx["right"]
+        self._foot_link = {LEFT: self._link_index["l_ankle"], RIGHT: self._link_index["r_ankle"]}
+        model = load_model()
+        self._effort = cfg.effort_scale * np.array(
+            [model.joint(nm).effort for nm in LEG_JOINTS["left"] + LEG_JOINTS["right"]]
+        )
+        self._vmax = np.array([model.joint(nm).velocity for nm in LEG_JOINTS["left"] + LEG_JOINTS["right"]])
+        self._lower = np.concatenate([self.kin.legs["left"].lower, self.kin.legs["right"].lower])
+        self._upper = np.concatenate([self.kin.legs["left"].upper, self.kin.legs["right"].upper])
+        masses = [p.getDynamicsInfo(rid, -1, physicsClientId=cid)[0]]
+        for i in range(n):
+            masses.append(p.getDynamicsInfo(rid, i, physicsClientId=cid)[0])
+            p.changeDynamics(rid, i, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+        p.changeDynamics(rid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+        for _nm, i in self._joint_index.items():
+            jt = p.getJointInfo(rid, i, physicsClientId=cid)
+            if jt[2] == p.JOINT_REVOLUTE:
+                p.changeDynamics(rid, i, maxJointVelocity=float(jt[11]), physicsClientId=cid)
+        if cfg.contact_stiffness > 0:
+            for li in self._foot_link.values():
+                p.changeDynamics(
+                    rid, li, contactStiffness=cfg.contact_stiffness, contactDamping=cfg.contact_damping,
+                    physicsClientId=cid,
+                )
+        n_leg = len(self._leg_all)
+        self._forces = self._effort.tolist()
+        self._kp = [cfg.position_gain] * n_leg
+        self._kd = [cfg.velocity_gain] * n_leg
+        t = np.arange(1, cfg.substeps + 1) / cfg.substeps
+        dt = cfg.dt
+        self._hermite_basis = np.stack([
+            2 * t**3 - 3 * t**2 + 1, (t**3 - 2 * t**2 + t) * dt, -2 * t**3 + 3 * t**2, (t**3 - t**2) * dt,
+            (6 * t**2 - 6 * t) / dt, 3 * t**2 - 4 * t + 1, 3 * t**2 - 2 * t,
+        ], axis=1)
+        self._masses = np.array(masses)
+        self._mass = float(self._masses.sum())
+        dyn = p.getDynamicsInfo(rid, -1, physicsClientId=cid)
+        self._base_local_inv = p.invertTransform(dyn[3], dyn[4])
+        self._base_local = (dyn[3], dyn[4])
+        self._all_links = list(range(n))
+        self._upper_motors = [
+            (self._joint_index[nm], ang, model.joint(nm).effort)
+            for nm, ang in HELD_UPPER_BODY_ANGLES.items()
+            if p.getJointInfo(rid, self._joint_index[nm], physicsClientId=cid)[2] == p.JOINT_REVOLUTE
+        ]
+
+    def reset(
+        self,
+        support_side: int = RIGHT,
+        lipm_state=None,
+        support_foot=(0.0, -0.05),
+        swing_foot=None,
+        rng: np.random.Generator | None = None,
+    ) -> None:
+        """Full reset (``resetSimulation`` and reload: bit-identical replays).
+
+        Args:
+            support_side: :data:`LEFT` or :data:`RIGHT`, support foot of the first step.
+            lipm_state: (2, 3) initial ``[c, c_dot, p]`` per plane (x, y) in world (m, m/s, m);
+                default: at rest with CoM and ZMP midway between the feet.
+            support_foot: (x, y) world position of the support foot centre (m).
+            swing_foot: (x, y) of the other foot (default: 0.10 m beside the support foot).
+            rng: numpy Generator for the sensor noise (None: noise-free).
+        """
+        if support_side not in (LEFT, RIGHT):
+            raise ValueError(f"support_side must be LEFT (1) or RIGHT (-1), got {support_side!r}")
+        cfg = self.config
+        self._build_world()
+        self._rng = rng
+        sup = np.array([float(support_foot[0]), float(support_foot[1]), 0.0])
+        if swing_foot is None:
+            sw = sup + np.array([0.0, 0.10 if support_side == RIGHT else -0.10, 0.0])
+        else:
+            sw = np.array([float(swing_foot[0]), float(swing_foot[1]), 0.0])
+        if lipm_state is None:
+            mid = 0.5 * (sup[:2] + sw[:2])
+            lipm_state = np.array([[mid[0], 0.0, mid[0]], [mid[1], 0.0, mid[1]]])
+        x = np.array(lipm_state, dtype=float)
+        if x.shape != (2, 3) or not np.all(np.isfinite(x)):
+            raise ValueError(f"lipm_state must be a finite (2, 3) array, got {np.shape(lipm_state)}")
+        self.support_side = support_side
+        self._support_pos = sup
+        self._feet_world = {support_side: sup.copy(), -support_side: sw.copy()}
+        self._swing = SwingTrajectory(sw, cfg.swing_height)
+        self._x_des = x.copy()
+        self._x_hat = x.copy()
+        self.time = 0.0
+        self.step_index = 0
+        self.cycle = 0
+        self.ik_clipped = 0
+        self.fallen = False
+        self._delay = deque(maxlen=cfg.sensor_delay + 1)
+        self._push = None
+        # posture: torso position from the CoM, then joint angles and velocities
+        com = np.array([x[0, 0], x[1, 0], cfg.com_height])
+        self._com_offset = tuple(self.kin.com_from_legs(np.zeros(6), np.zeros(6)))
+        torso, q = self._solve_posture(com, self._feet_world, iterations=8)
+        vel = np.array([x[0, 1], x[1, 1], 0.0])
+        eps = 1e-4
+        torso2, q2 = self._solve_posture(com + vel * eps, self._feet_world, iterations=8)
+        qd = (q2 - q) / eps
+        cid, rid = self.client, self.robot
+        self._set_torso(torso, vel)
+        for j, (qi, qdi) in zip(self._leg_all, zip(q, qd, strict=True), strict=True):
+            p.resetJointState(rid, j, float(qi), float(qdi), physicsClientId=cid)
+        for j, ang, eff in self._upper_motors:
+            p.resetJointState(rid, j, float(ang), 0.0, physicsClientId=cid)
+            p.setJointMotorControl2(
+                rid, j, p.POSITION_CONTROL, targetPosition=float(ang), force=float(eff),
+                positionGain=cfg.position_gain, velocityGain=cfg.velocity_gain, physicsClientId=cid,
+            )
+        self._q_cmd = q.copy()
+        self._q_prev = q - qd * cfg.dt
+        self._qd_cmd = qd.copy()
+        self._command(q, qd)
+        self._torso_cmd = torso
+        self._measure()
+        self._x_hat = self._estimate()
+
+    # ------------------------------------------------------------------ kinematics
+    def _set_torso(self, torso_pos, lin_vel) -> None:
+        pos, orn = p.multiplyTransforms(list(torso_pos), [0, 0, 0, 1], *self._base_local, physicsClientId=self.client)
+        p.resetBasePositionAndOrientation(self.robot, pos, orn, physicsClientId=self.client)
+        p.resetBaseVelocity(self.robot, list(lin_vel), [0, 0, 0], physicsClientId=self.client)
+
+    def _solve_posture(self, com, feet, iterations: int):
+        """Torso position (world) and leg angles (12,) whose full-body CoM is ``com``.
+
+        Feet flat and torso upright, so the flat-foot IK applies (HipYawPitch = 0 on both legs).
+        Fixed-point iteration on the torso position, warm-started with the previous cycle's
+        CoM offset in the torso frame.
+        """
+        kin = self.kin
+        lf, rf = feet[LEFT], feet[RIGHT]
+        cx, cy, cz = float(com[0]), float(com[1]), float(com[2])
+        ox, oy, oz = self._com_offset
+        for _ in range(iterations):
+            tx, ty, tz = cx - ox, cy - oy, cz - oz
+            ql = kin.leg_ik_flat("left", (lf[0] - tx, lf[1] - ty, lf[2] - tz))
+            qr = kin.leg_ik_flat("right", (rf[0] - tx, rf[1] - ty, rf[2] - tz))
+            ox, oy, oz = kin.com_from_legs_flat(ql, qr)
+        self._com_offset = (ox, oy, oz)
+        # the legs are solved for the torso before the last offset update; the residual CoM
+        # error is the change of the offset in the last iteration (sub-mm, carried to the next cycle)
+        return np.array([tx, ty, tz]), np.array(ql + qr)
+
+    def _hermite(self, q0, v0, q1, v1):
+        """Joint targets and velocities (lists per substep): cubic Hermite over one cycle."""
+        h = self._hermite_basis  # (ns, 7): h00, h10*dt, h01, h11*dt, dh00, dh10, dh11
+        dq = q1 - q0
+        qs = np.outer(h[:, 0], q0) + np.outer(h[:, 1], v0) + np.outer(h[:, 2], q1) + np.outer(h[:, 3], v1)
+        vs = np.outer(h[:, 4], -dq) + np.outer(h[:, 5], v0) + np.outer(h[:, 6], v1)
+        return qs.tolist(), vs.tolist()
+
+    def _command(self, q_target, qd_target) -> None:
+        cfg = self.config
+        n = len(self._leg_all)
+        p.setJointMotorControlArray(
+            self.robot,
+            self._leg_all,
+            p.POSITION_CONTROL,
+            targetPositions=[float(v) for v in q_target],
+            targetVelocities=[float(v) for v in qd_target],
+            forces=self._effort.tolist(),
+            positionGains=[cfg.position_gain] * n,
+            velocityGains=[cfg.velocity_gain] * n,
+            physicsClientId=self.client,
+        )
+
+    # ------------------------------------------------------------------ control cycle
+    def step(self, action) -> None:
+        """Run one control cycle with ``action = [u_x, u_y, landing_x, landing_y, remaining]``.
+
+        Units: m/s, m/s, m, m, s. Raises ValueError on a malformed or non-finite action.
+        """
+        a = np.asarray(action, dtype=float).reshape(-1)
+        if a.shape != (5,) or not np.all(np.isfinite(a)):
+            raise ValueError(
+                "action must be 5 finite numbers [u_x (m/s), u_y (m/s), landing_x (m), "
+                f"landing_y (m), remaining_time (s)], got {action!r}"
+            )
+        cfg = self.config
+        dt = cfg.dt
+        u = a[:2]
+        remaining = max(a[4], dt)
+        n_rem = max(1, int(round(remaining / dt)))
+        touchdown = n_rem == 1
+        # 1-2: estimate and desired LIPM state
+        x_hat = self._x_hat
+        self._x_des = x_hat @ self._A.T + u[:, None] * self._B
+        # 3: swing foot
+        target = self._support_pos[:2] + a[2:4]
+        n_fly = n_rem - cfg.landing_lead
+        swing_pos = self._swing.advance(target, max(n_fly, 1) * dt, dt)
+        feet = {self.support_side: self._support_pos, -self.support_side: swing_pos}
+        # 4-5: posture
+        com = np.array([self._x_des[0, 0], self._x_des[1, 0], cfg.com_height])
+        torso, q = self._solve_posture(com, feet, cfg.com_iterations)
+        q = np.clip(q, self._q_cmd - self._vmax * dt, self._q_cmd + self._vmax * dt)
+        hyp = 0.5 * (q[0] + q[6])  # one motor on the real robot
+        q[0] = q[6] = hyp
+        # 6: physics with targets interpolated over the substeps
+        q0 = self._q_cmd
+        v0 = self._qd_cmd
+        # end velocity: second-order backward difference (targets are C1 across cycles)
+        v1 = (1.5 * q - 2.0 * q0 + 0.5 * self._q_prev) / dt
+        qs, vs = self._hermite(q0, v0, q, v1)
+        cid, rid, idx = self.client, self.robot, self._leg_all
+        ctrl, forces, kp, kd = p.POSITION_CONTROL, self._forces, self._kp, self._kd
+        for qt, vt in zip(qs, vs, strict=True):
+            if self._push is not None:
+                self._apply_push()
+            p.setJointMotorControlArray(
+                rid, idx, ctrl, targetPositions=qt, targetVelocities=vt, forces=forces,
+                positionGains=kp, velocityGains=kd, physicsClientId=cid,
+            )
+            p.stepSimulation(physicsClientId=cid)
+        self._q_prev = q0
+        self._qd_cmd = v1
+        self._q_cmd = q
+        self._torso_cmd = torso
+        self.time += dt
+        self.cycle += 1
+        self._feet_world[-self.support_side] = swing_pos
+        self._measure()
+        if touchdown:
+            self._switch_support()
+        self._x_hat = self._estimate()
+
+    def push(self, force, duration: float, height: float = 0.0) -> None:
+        """Push the torso with a world-frame ``force`` (3,) N for ``duration`` s.
+
+        The force acts at the torso's CoM raised by ``height`` m (world z) and is re-applied at
+        every physics substep (as PyBullet clears external forces after each step); it starts
+        with the next control cycle. A new push replaces an active one.
+        """
+        f = np.asarray(force, dtype=float).reshape(-1)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            raise ValueError(f"force must be 3 finite numbers (N), got {force!r}")
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration must be a positive number of seconds, got {duration!r}")
+        n = max(1, int(round(duration / self.config.physics_dt)))
+        self._push = [f.tolist(), float(height), n]
+
+    def _apply_push(self) -> None:
+        force, height, left = self._push
+        pos, _ = p.getBasePositionAndOrientation(self.robot, physicsClientId=self.client)
+        p.applyExternalForce(
+            self.robot, -1, force, [pos[0], pos[1], pos[2] + height], p.WORLD_FRAME, physicsClientId=self.client
+        )
+        self._push[2] = left - 1
+        if left <= 1:
+            self._push = None
+
+    def _switch_support(self) -> None:
+        new = -self.support_side
+        landed = self.foot_poses[new][1].copy()
+        landed[2] = 0.0
+        old_pos = self._support_pos.copy()
+        self.support_side = new
+        self._support_pos = landed
+        self._feet_world[new] = landed
+        self._feet_world[-new] = old_pos
+        self._swing = SwingTrajectory(old_pos, self.config.swing_height)
+        self.step_index += 1
+
+    # ------------------------------------------------------------------ sensing
+    def _measure(self) -> None:
+        cid, rid = self.client, self.robot
+        states = p.getLinkStates(rid, self._all_links, computeLinkVelocity=1, physicsClientId=cid)
+        bpos, born = p.getBasePositionAndOrientation(rid, physicsClientId=cid)
+        bvel, bang = p.getBaseVelocity(rid, physicsClientId=cid)
+        pos = np.array([bpos] + [st[0] for st in states])
+        vel = np.array([bvel] + [st[6] for st in states])
+        m = self._masses
+        com = m @ pos / self._mass
+        com_vel = m @ vel / self._mass
+        tpos, torn = p.multiplyTransforms(bpos, born, *self._base_local_inv, physicsClientId=cid)
+        self._torso = (np.array(tpos), np.array(torn))
+        feet = {}
+        for side, li in self._foot_link.items():
+            st = states[li]
+            r = np.array(p.getMatrixFromQuaternion(st[5])).reshape(3, 3)
+            feet[side] = (r, np.array(st[4]) + r @ FOOT_OFFSET)
+        self._foot_poses = feet
+        contacts = p.getContactPoints(rid, self.ground, physicsClientId=cid)
+        fsum = 0.0
+        msum = np.zeros(2)
+        per_foot = {LEFT: 0.0, RIGHT: 0.0}
+        other = 0.0
+        lf, rf = self._foot_link[LEFT], self._foot_link[RIGHT]
+        for c in contacts:
+            f = c[9]
+            if c[3] == lf:
+                per_foot[LEFT] += f
+            elif c[3] == rf:
+                per_foot[RIGHT] += f
+            else:
+                other += f
+                continue
+            fsum += f
+            msum[0] += f * c[6][0]
+            msum[1] += f * c[6][1]
+        zmp = msum / fsum if fsum > 1e-6 else None
+        self._true = _Measurement(com=com, com_vel=com_vel, zmp=zmp, contact={**per_foot, "other": other})
+        meas = self._true
+        rng = self._rng
+        cfg = self.config
+        if rng is not None and (cfg.com_noise or cfg.com_vel_noise or cfg.zmp_noise):
+            meas = _Measurement(
+                com=com + rng.normal(0.0, cfg.com_noise, 3) if cfg.com_noise else com,
+                com_vel=com_vel + rng.normal(0.0, cfg.com_vel_noise, 3) if cfg.com_vel_noise else com_vel,
+                zmp=(zmp + rng.normal(0.0, cfg.zmp_noise, 2)) if (zmp is not None and cfg.zmp_noise) else zmp,
+                contact=meas.contact,
+            )
+        self._delay.append(meas)
+        self._meas = self._delay[0]
+        rz = p.getMatrixFromQuaternion(torn)
+        tilt = math.acos(max(-1.0, min(1.0, rz[8])))
+        self.torso_tilt = tilt
+        if tpos[2] < cfg.fall_height or tilt > cfg.fall_tilt:
+            self.fallen = True
+
+    def _estimate(self) -> np.ndarray:
+        lc, lv, lp = self.config.state_feedback
+        m = self._meas
+        xd = self._x_des
+        x = xd.copy()
+        x[:, 0] += lc * (m.com[:2] - xd[:, 0])
+        x[:, 1] += lv * (m.com_vel[:2] - xd[:, 1])
+        if m.zmp is not None:
+            x[:, 2] += lp * (m.zmp - xd[:, 2])
+        return x
+
+    # ------------------------------------------------------------------ named quantities
+    @property
+    def com(self) -> np.ndarray:
+        """Measured full-body CoM (3,) in world (m), with noise/delay if configured."""
+        return self._meas.com
+
+    @property
+    def com_vel(self) -> np.ndarray:
+        """Measured full-body CoM velocity (3,) in world (m/s), with noise/delay if configured."""
+        return self._meas.com_vel
+
+    @property
+    def zmp(self) -> np.ndarray | None:
+        """Measured ZMP (2,): centre of pressure of the foot contact forces (m); None in the air."""
+        return self._meas.zmp
+
+    @property
+    def true_com(self) -> np.ndarray:
+        """Noise- and delay-free CoM (3,) in world (m)."""
+        return self._true.com
+
+    @property
+    def true_com_vel(self) -> np.ndarray:
+        """Noise- and delay-free CoM velocity (3,) in world (m/s)."""
+        return self._true.com_vel
+
+    @property
+    def true_zmp(self) -> np.ndarray | None:
+        """Noise- and delay-free centre of pressure (2,) in world (m)."""
+        return self._true.zmp
+
+    @property
+    def contact_forces(self) -> dict:
+        """Normal contact force (N) on the ground per foot (:data:`LEFT`, :data:`RIGHT`) and ``"other"`` links."""
+        return dict(self._true.contact)
+
+    @property
+    def support_name(self) -> str:
+        """``"left"`` or ``"right"``."""
+        return _SIDE_NAME[self.support_side]
+
+    @property
+    def support_foot_position(self) -> np.ndarray:
+        """World position (3,) of the support foot centre as held by the engine (m)."""
+        return self._support_pos.copy()
+
+    @property
+    def foot_poses(self) -> dict:
+        """Measured foot-centre poses ``{LEFT: (R, p), RIGHT: (R, p)}`` in world (m)."""
+        return self._foot_poses
+
+    @property
+    def torso_pose(self) -> tuple:
+        """Measured torso frame ``(position (3,) m, quaternion xyzw)`` in world."""
+        return self._torso
+
+    @property
+    def lipm_state(self) -> np.ndarray:
+        """Estimated LIPM state (2, 3) ``[c, c_dot, p]`` per plane (x, y) in world."""
+        return self._x_hat.copy()
+
+    @property
+    def lipm_state_support(self) -> np.ndarray:
+        """Estimated LIPM state (2, 3) in the support-foot frame."""
+        x = self._x_hat.copy()
+        x[:, 0] -= self._support_pos[:2]
+        x[:, 2] -= self._support_pos[:2]
+        return x
+
+    @property
+    def desired_state(self) -> np.ndarray:
+        """Desired LIPM state (2, 3) commanded in the last cycle, world."""
+        return self._x_des.copy()
+
+    @property
+    def commanded_swing_position(self) -> np.ndarray:
+        """Commanded swing-foot centre (3,) in world (m)."""
+        return self._swing.pos.copy()
+
+    @property
+    def joint_targets(self) -> np.ndarray:
+        """Last commanded leg joint angles (12,), left then right, hip to ankle (rad)."""
+        return self._q_cmd.copy()
+
+    def leg_joint_angles(self) -> np.ndarray:
+        """Measured leg joint angles (12,), left then right (rad)."""
+        st = p.getJointStates(self.robot, self._leg_all, physicsClientId=self.client)
+        return np.array([s[0] for s in st])

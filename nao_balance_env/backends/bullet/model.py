@@ -1,0 +1,395 @@
+"""Nao H25 model data and the primitive-shape URDF generator.
+
+The kinematic and mass data (joint offsets, axes, limits, link masses, CoMs and inertias;
+5.305 kg in all) come from ``data/nao_h25_parameters.json``, a copy of the project's reference
+data. The official meshes are not used: every link gets boxes, cylinders or spheres sized to
+the Nao's outline. Units are SI throughout (m, kg, kg m^2, rad, N m, rad/s).
+
+Choices where the data is silent:
+
+* The sole is :data:`SOLE_DEPTH` = 45.19 mm below the ankle-roll axis (Aldebaran's
+  documented foot height). The json's fixed ``*Leg_effector_fixedjoint`` says 45.11 mm; it is
+  not turned into a link (a massless link would get Bullet's default 1 kg), the sole frame is
+  computed instead.
+* The foot is a 150 mm x 89 mm x 20 mm box whose centre lies :data:`FOOT_CENTER_X` = 20 mm
+  ahead of the ankle (the Nao's toe reaches about 95 mm ahead of the ankle, the heel 55 mm
+  behind). The *foot centre* (the origin of the sole frame used everywhere in this backend)
+  is the point of the sole below the box centre.
+* Friction: lateral 1.0, spinning 0.005 m, rolling 0 (rubber sole on a hard floor).
+* ``RHipYawPitch`` carries a ``<mimic>`` of ``LHipYawPitch`` (PyBullet ignores it; the walking
+  engine commands both joints to the same angle).
+
+Two URDFs are shipped: :data:`URDF_PATH` (all 24 revolute joints) and
+:data:`RIGID_UPPER_URDF_PATH` (head and arm joints frozen at :data:`HELD_UPPER_BODY_ANGLES`:
+same masses and geometry, 12 motors instead of 24, which makes the physics about 1.5-2x cheaper).
+
+Regenerate the shipped URDFs with ``python -m nao_balance_env.backends.bullet.model``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "DATA_DIR",
+    "FOOT_CENTER_X",
+    "FOOT_SIZE",
+    "FOOT_THICKNESS",
+    "HELD_UPPER_BODY_ANGLES",
+    "LEG_JOINTS",
+    "PARAMETERS_PATH",
+    "RIGID_UPPER_URDF_PATH",
+    "SOLE_DEPTH",
+    "URDF_PATH",
+    "JointSpec",
+    "LinkSpec",
+    "NaoModel",
+    "generate_urdf",
+    "load_model",
+    "write_urdf",
+]
+
+DATA_DIR = Path(__file__).resolve().parent / "data"
+PARAMETERS_PATH = DATA_DIR / "nao_h25_parameters.json"
+URDF_PATH = DATA_DIR / "nao_h25.urdf"
+
+SOLE_DEPTH = 0.04519
+"""Distance from the ankle-roll axis down to the sole (m)."""
+FOOT_SIZE = (0.15, 0.089)
+"""Sole length (x) and width (y) of the foot box (m)."""
+FOOT_THICKNESS = 0.02
+"""Height of the foot box above the sole (m)."""
+FOOT_CENTER_X = 0.02
+"""Forward offset of the foot-box centre from the ankle (m)."""
+FOOT_LATERAL_FRICTION = 1.0
+FOOT_SPINNING_FRICTION = 0.005
+FOOT_ROLLING_FRICTION = 0.0
+
+HELD_UPPER_BODY_ANGLES = {
+    "HeadYaw": 0.0,
+    "HeadPitch": 0.0,
+    "LShoulderPitch": 1.45,
+    "LShoulderRoll": 0.12,
+    "LElbowYaw": -1.2,
+    "LElbowRoll": -0.45,
+    "LWristYaw": 0.0,
+    "RShoulderPitch": 1.45,
+    "RShoulderRoll": -0.12,
+    "RElbowYaw": 1.2,
+    "RElbowRoll": 0.45,
+    "RWristYaw": 0.0,
+}
+"""Head and arm joint angles (rad) held while walking: arms hanging beside the body."""
+
+RIGID_UPPER_URDF_PATH = DATA_DIR / "nao_h25_rigid_upper_body.urdf"
+"""Variant with head and arm joints fixed at :data:`HELD_UPPER_BODY_ANGLES` (12 motors, faster)."""
+
+LEG_JOINTS = {
+    "left": ("LHipYawPitch", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll"),
+    "right": ("RHipYawPitch", "RHipRoll", "RHipPitch", "RKneePitch", "RAnklePitch", "RAnkleRoll"),
+}
+"""Leg joint names, hip to ankle, per side."""
+
+
+def _vec(text: str) -> np.ndarray:
+    return np.array([float(v) for v in text.split()], dtype=float)
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """One joint of the model (angles rad, lengths m, effort N m, velocity rad/s)."""
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    xyz: tuple
+    rpy: tuple
+    axis: tuple
+    lower: float
+    upper: float
+    effort: float
+    velocity: float
+    mimic: str | None
+
+
+@dataclass(frozen=True)
+class LinkSpec:
+    """Mass (kg), CoM in the link frame (m) and inertia about the CoM (kg m^2) of one link."""
+
+    name: str
+    mass: float
+    com: tuple
+    inertia: tuple  # ixx, ixy, ixz, iyy, iyz, izz
+
+
+@dataclass(frozen=True)
+class NaoModel:
+    """The parsed H25 data: joints in tree order (parents first) and links by name."""
+
+    joints: tuple
+    links: dict
+    root: str
+
+    @property
+    def total_mass(self) -> float:
+        """Sum of the link masses (kg)."""
+        return float(sum(link.mass for link in self.links.values()))
+
+    def joint(self, name: str) -> JointSpec:
+        """The joint called ``name`` (ValueError if there is none)."""
+        for j in self.joints:
+            if j.name == name:
+                return j
+        raise ValueError(f"no joint named {name!r} in the Nao model")
+
+    @property
+    def movable_joints(self) -> tuple:
+        """Revolute joints in tree order."""
+        return tuple(j for j in self.joints if j.type == "revolute")
+
+
+@lru_cache(maxsize=4)
+def load_model(path: str | None = None) -> NaoModel:
+    """Parse the H25 parameter json (default: the copy shipped in ``data/``)."""
+    path = Path(path) if path is not None else PARAMETERS_PATH
+    raw = json.loads(Path(path).read_text())
+    links = {}
+    for name, d in raw["links"].items():
+        i = d["inertia"]
+        links[name] = LinkSpec(
+            name=name,
+            mass=float(d["mass"]),
+            com=tuple(_vec(d["com"])),
+            inertia=tuple(float(i[k]) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")),
+        )
+    joints = []
+    for d in raw["joints"]:
+        lim = d.get("limit") or {}
+        joints.append(
+            JointSpec(
+                name=d["name"],
+                type=d["type"],
+                parent=d["parent"],
+                child=d["child"],
+                xyz=tuple(_vec(d["xyz"])),
+                rpy=tuple(_vec(d["rpy"])),
+                axis=tuple(_vec(d["axis"])),
+                lower=float(lim.get("lower", 0.0)),
+                upper=float(lim.get("upper", 0.0)),
+                effort=float(lim.get("effort", 0.0)),
+                velocity=float(lim.get("velocity", 0.0)),
+                mimic=d.get("mimic"),
+            )
+        )
+    children = {j.child for j in joints}
+    roots = [n for n in links if n not in children]
+    if len(roots) != 1:
+        raise ValueError(f"expected one root link in {path}, found {roots}")
+    # keep only joints whose child is a link with mass data (drops the fixed sole frames)
+    joints = [j for j in joints if j.child in links]
+    ordered, known = [], {roots[0]}
+    while joints:
+        ready = [j for j in joints if j.parent in known]
+        if not ready:
+            raise ValueError(f"joints {[j.name for j in joints]} do not hang from {roots[0]}")
+        for j in ready:
+            ordered.append(j)
+            known.add(j.child)
+            joints.remove(j)
+    return NaoModel(joints=tuple(ordered), links=links, root=roots[0])
+
+
+# --------------------------------------------------------------------------- shapes
+
+def _f(x: float) -> str:
+    """Deterministic compact number formatting for the URDF."""
+    s = f"{x:.6g}"
+    return "0" if s in ("-0", "0") else s
+
+
+def _v(values) -> str:
+    return " ".join(_f(float(v)) for v in values)
+
+
+# Primitive geometry per link: (kind, dims, xyz, rpy). Cylinders: (radius, length) along z.
+_HALF_PI = math.pi / 2
+
+
+def _shapes(name: str):
+    side = 1.0 if name[0] in "Ll" else -1.0
+    base = name[1:] if name[0] in "LR" else name
+    if name == "torso":
+        return [("box", (0.085, 0.12, 0.19), (-0.012, 0.0, 0.05), (0, 0, 0))]
+    if name == "Neck":
+        return [("cylinder", (0.02, 0.05), (0, 0, -0.02), (0, 0, 0))]
+    if name == "Head":
+        return [("sphere", (0.065,), (0, 0, 0.06), (0, 0, 0))]
+    if base == "Pelvis":
+        return [("cylinder", (0.018, 0.03), (-0.005, -0.008 * side, 0.022), (0, 0, 0))]
+    if base == "Hip":
+        return [("sphere", (0.025,), (-0.01, 0, -0.005), (0, 0, 0))]
+    if base == "Thigh":
+        return [("cylinder", (0.032, 0.09), (0, 0, -0.05), (0, 0, 0))]
+    if base == "Tibia":
+        return [("cylinder", (0.03, 0.09), (0, 0, -0.0515), (0, 0, 0))]
+    if base == "AnklePitch":
+        return [("sphere", (0.022,), (0, 0, 0.003), (0, 0, 0))]
+    if name in ("l_ankle", "r_ankle"):
+        zc = -SOLE_DEPTH + FOOT_THICKNESS / 2
+        return [("box", (FOOT_SIZE[0], FOOT_SIZE[1], FOOT_THICKNESS), (FOOT_CENTER_X, 0, zc), (0, 0, 0))]
+    if base == "Shoulder":
+        return [("sphere", (0.025,), (0, -0.015 * side, 0), (0, 0, 0))]
+    if base == "Bicep":
+        return [("cylinder", (0.025, 0.08), (0.05, 0.005 * side, 0), (0, _HALF_PI, 0))]
+    if base == "Elbow":
+        return [("sphere", (0.02,), (-0.01, 0, 0), (0, 0, 0))]
+    if base == "ForeArm":
+        return [("cylinder", (0.022, 0.05), (0.028, 0, 0), (0, _HALF_PI, 0))]
+    if name in ("l_wrist", "r_wrist"):
+        return [("box", (0.07, 0.05, 0.035), (0.035, 0, 0), (0, 0, 0))]
+    raise ValueError(f"no primitive shape defined for link {name!r}")
+
+
+def _geometry(kind: str, dims) -> str:
+    if kind == "box":
+        return f'<box size="{_v(dims)}"/>'
+    if kind == "cylinder":
+        return f'<cylinder radius="{_f(dims[0])}" length="{_f(dims[1])}"/>'
+    if kind == "sphere":
+        return f'<sphere radius="{_f(dims[0])}"/>'
+    raise ValueError(f"unknown shape kind {kind!r}")
+
+
+_COLOURS = {"body": "0.85 0.85 0.88 1", "joint": "0.35 0.35 0.4 1", "foot": "0.2 0.3 0.8 1"}
+
+
+def _colour(name: str) -> str:
+    if name in ("l_ankle", "r_ankle"):
+        return "foot"
+    if name in ("torso", "Head") or name[1:] in ("Thigh", "Tibia", "Bicep", "ForeArm"):
+        return "body"
+    return "joint"
+
+
+def _rot_axis(axis, a: float) -> np.ndarray:
+    k = np.asarray(axis, dtype=float)
+    k = k / np.linalg.norm(k)
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(a) * kx + (1.0 - math.cos(a)) * (kx @ kx)
+
+
+def _rpy_matrix(rpy) -> np.ndarray:
+    r, p, y = rpy
+    rx = _rot_axis((1, 0, 0), r)
+    ry = _rot_axis((0, 1, 0), p)
+    rz = _rot_axis((0, 0, 1), y)
+    return rz @ ry @ rx
+
+
+def _matrix_rpy(m: np.ndarray) -> tuple:
+    """URDF roll-pitch-yaw (``R = Rz(y) Ry(p) Rx(r)``) of a rotation matrix."""
+    pitch = math.asin(max(-1.0, min(1.0, -m[2, 0])))
+    roll = math.atan2(m[2, 1], m[2, 2])
+    yaw = math.atan2(m[1, 0], m[0, 0])
+    return (roll, pitch, yaw)
+
+
+def generate_urdf(model: NaoModel | None = None, frozen: dict | None = None) -> str:
+    """The URDF text of the primitive-shape Nao H25 (deterministic: same data, same text).
+
+    Args:
+        model: parsed data (default: the shipped data).
+        frozen: optional ``{joint name: angle (rad)}``; these revolute joints become fixed
+            joints at that angle (used for the fast simulation variant with rigid arms/head).
+    """
+    model = model or load_model()
+    frozen = dict(frozen or {})
+    unknown = set(frozen) - {j.name for j in model.movable_joints}
+    if unknown:
+        raise ValueError(f"cannot freeze unknown joints {sorted(unknown)}")
+    lines = [
+        '<?xml version="1.0"?>',
+        "<!-- Nao H25 (V4/V5) from nao_h25_parameters.json; primitive shapes only.",
+        "     Generated by nao_balance_env.backends.bullet.model.generate_urdf; do not edit. -->",
+        '<robot name="nao_h25">',
+    ]
+    for key, rgba in _COLOURS.items():
+        lines.append(f'  <material name="{key}"><color rgba="{rgba}"/></material>')
+    link_order = [model.root] + [j.child for j in model.joints]
+    for name in link_order:
+        link = model.links[name]
+        ixx, ixy, ixz, iyy, iyz, izz = link.inertia
+        lines.append(f'  <link name="{name}">')
+        lines.append("    <inertial>")
+        lines.append(f'      <origin xyz="{_v(link.com)}" rpy="0 0 0"/>')
+        lines.append(f'      <mass value="{_f(link.mass)}"/>')
+        lines.append(
+            f'      <inertia ixx="{_f(ixx)}" ixy="{_f(ixy)}" ixz="{_f(ixz)}" '
+            f'iyy="{_f(iyy)}" iyz="{_f(iyz)}" izz="{_f(izz)}"/>'
+        )
+        lines.append("    </inertial>")
+        for kind, dims, xyz, rpy in _shapes(name):
+            geom = _geometry(kind, dims)
+            origin = f'<origin xyz="{_v(xyz)}" rpy="{_v(rpy)}"/>'
+            lines.append(
+                f"    <visual>{origin}<geometry>{geom}</geometry>"
+                f'<material name="{_colour(name)}"/></visual>'
+            )
+            lines.append(f"    <collision>{origin}<geometry>{geom}</geometry></collision>")
+        if name in ("l_ankle", "r_ankle"):
+            lines.append(
+                f'    <contact><lateral_friction value="{_f(FOOT_LATERAL_FRICTION)}"/>'
+                f'<spinning_friction value="{_f(FOOT_SPINNING_FRICTION)}"/>'
+                f'<rolling_friction value="{_f(FOOT_ROLLING_FRICTION)}"/></contact>'
+            )
+        lines.append("  </link>")
+    for j in model.joints:
+        jtype, rpy = j.type, j.rpy
+        if j.name in frozen:
+            jtype = "fixed"
+            rpy = _matrix_rpy(_rpy_matrix(j.rpy) @ _rot_axis(j.axis, float(frozen[j.name])))
+        lines.append(f'  <joint name="{j.name}" type="{jtype}">')
+        lines.append(f'    <parent link="{j.parent}"/>')
+        lines.append(f'    <child link="{j.child}"/>')
+        lines.append(f'    <origin xyz="{_v(j.xyz)}" rpy="{_v(rpy)}"/>')
+        if jtype == "revolute":
+            lines.append(f'    <axis xyz="{_v(j.axis)}"/>')
+            lines.append(
+                f'    <limit lower="{_f(j.lower)}" upper="{_f(j.upper)}" '
+                f'effort="{_f(j.effort)}" velocity="{_f(j.velocity)}"/>'
+            )
+            lines.append('    <dynamics damping="0" friction="0"/>')
+            if j.mimic:
+                lines.append(f'    <mimic joint="{j.mimic}" multiplier="1" offset="0"/>')
+        lines.append("  </joint>")
+    lines.append("</robot>")
+    return "\n".join(lines) + "\n"
+
+
+def shipped_urdfs() -> dict:
+    """``{path: text}`` of every URDF this package ships, as the generator makes them now."""
+    return {
+        URDF_PATH: generate_urdf(),
+        RIGID_UPPER_URDF_PATH: generate_urdf(frozen=HELD_UPPER_BODY_ANGLES),
+    }
+
+
+def write_urdf() -> list:
+    """(Re)write the shipped URDFs (:data:`URDF_PATH`, :data:`RIGID_UPPER_URDF_PATH`)."""
+    out = []
+    for path, text in shipped_urdfs().items():
+        path.write_text(text)
+        out.append(path)
+    return out
+
+
+if __name__ == "__main__":  # pragma: no cover
+    for written in write_urdf():
+        print(written)

@@ -1,0 +1,155 @@
+"""Nominal walking plan for driving the engine without a planner (tests, examples, benchmarks).
+
+No double support: the reference ZMP of every step is the centre of its support foot; feet
+``foot_separation`` apart laterally, ``step_length`` forward per step (0: stepping in place),
+``step_cycles`` cycles per step. The reference is built in the *support-foot frame* from the
+nominal landing offsets, like the env's nominal controller does, so slips of the real feet do
+not accumulate. A standing prelude (ZMP midway between the feet, both feet down) is simulated
+on the pure LIPM only, to give the engine a consistent initial state at the start of step 0.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...lipm import preview_control, preview_gains, step_state
+
+__all__ = ["NominalWalk", "run_nominal_walk", "tracking_summary"]
+
+LEFT, RIGHT = 1, -1
+
+
+class NominalWalk:
+    """Previewed reference ZMP and nominal actions of a straight walk (SI units).
+
+    Args:
+        step_length: forward landing offset per step (m).
+        foot_separation: lateral distance between the feet (m).
+        step_cycles: cycles per step.
+        first_support: support side of step 0 (``RIGHT`` = -1 or ``LEFT`` = 1).
+        dt, com_height, gravity, n_preview: preview-control configuration (s, m, m/s^2, cycles).
+        prelude: duration of the standing prelude on the pure LIPM (s).
+    """
+
+    def __init__(self, step_length=0.03, foot_separation=0.10, step_cycles=25, first_support=RIGHT,
+                 dt=0.01, com_height=0.255, gravity=9.81, n_preview=200, prelude=1.5):
+        if first_support not in (LEFT, RIGHT):
+            raise ValueError(f"first_support must be 1 (left) or -1 (right), got {first_support!r}")
+        if int(step_cycles) != step_cycles or step_cycles < 2:
+            raise ValueError(f"step_cycles must be an integer >= 2, got {step_cycles!r}")
+        self.dt = float(dt)
+        self.step_length = float(step_length)
+        self.foot_separation = float(foot_separation)
+        self.step_cycles = int(step_cycles)
+        self.first_support = first_support
+        self.gains = preview_gains(dt=dt, com_height=com_height, gravity=gravity, n_preview=n_preview)
+        self.first_foot = np.array([0.0, first_support * foot_separation / 2])
+        self.start_swing = -self.first_foot
+        self.initial_state = self._prelude(prelude)
+
+    def support_side(self, k: int) -> int:
+        """Support side of cycle ``k``."""
+        return self.first_support * (1 if (k // self.step_cycles) % 2 == 0 else -1)
+
+    def landing(self, support_side: int) -> np.ndarray:
+        """Nominal landing offset (x, y) of the swing foot relative to the support foot (m)."""
+        return np.array([self.step_length, -support_side * self.foot_separation])
+
+    def p_ref_support(self, k: int) -> np.ndarray:
+        """(2, N_L) reference ZMP ``p_ref(k+1..k+N_L)`` in the support frame of cycle ``k`` (m)."""
+        n = self.gains.n_preview
+        j = k % self.step_cycles
+        side = self.support_side(k)
+        i = np.arange(1, n + 1)
+        step = (j + i) // self.step_cycles  # 0: current step, 1: next, ...
+        # cumulative nominal offsets: x grows by step_length per step, y alternates
+        x = step * self.step_length
+        y = np.where(step % 2 == 1, -side * self.foot_separation, 0.0)
+        return np.stack([x, y])
+
+    def remaining(self, k: int) -> float:
+        """Remaining time of the current step at cycle ``k`` (s)."""
+        return (self.step_cycles - k % self.step_cycles) * self.dt
+
+    def action(self, k: int, x_support) -> np.ndarray:
+        """Nominal action at cycle ``k`` for the estimated state ``x_support`` (2, 3), support frame."""
+        u = preview_control(self.gains, x_support, self.p_ref_support(k))
+        land = self.landing(self.support_side(k))
+        return np.array([u[0], u[1], land[0], land[1], self.remaining(k)])
+
+    def _prelude(self, duration: float) -> np.ndarray:
+        """World LIPM state at the start of step 0 after standing ``duration`` s midway."""
+        n_pre = int(round(duration / self.dt))
+        n = self.gains.n_preview
+        x = np.zeros((2, 3))  # world = midpoint between the feet
+        for k in range(-n_pre, 0):
+            i = np.arange(1, n + 1)
+            kk = k + i
+            step = np.where(kk >= 0, kk // self.step_cycles, -1)
+            fx = np.where(step >= 0, step * self.step_length, 0.0)
+            fy = np.where(step >= 0, np.where(step % 2 == 0, self.first_foot[1], -self.first_foot[1]), 0.0)
+            x = step_state(self.gains, x, preview_control(self.gains, x, np.stack([fx, fy])))
+        return x
+
+
+def run_nominal_walk(backend, walk: NominalWalk, seconds: float, stop_on_fall: bool = True) -> dict:
+    """Drive ``backend`` with the nominal plan for ``seconds`` s from a fresh reset; return logs.
+
+    Returns a dict of arrays (world frame, SI units), one row per control cycle: ``t`` (s),
+    ``com`` and ``com_des`` (n, 2) measured and desired CoM, ``zmp`` (n, 2) measured CoP (NaN in
+    the air), ``zmp_ref`` (n, 2) reference ZMP for the end of the cycle, ``zmp_des`` (n, 2) the
+    desired LIPM ZMP, ``support`` (n,) side; per step: ``sole_tilt_deg`` (max tilt of the support
+    sole), ``sole_slide`` (max horizontal displacement of the support sole during its support
+    phase, m); and ``fell_at`` (s or None).
+    """
+    backend.reset(walk.first_support, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+    n = int(round(seconds / walk.dt))
+    rows = {k: [] for k in ("t", "com", "com_des", "zmp", "zmp_ref", "zmp_des", "support")}
+    tilts, slides = [], []
+    step_tilt, step_start, step_slide = 0.0, None, 0.0
+    fell_at = None
+    for k in range(n):
+        side = backend.support_side
+        pref = walk.p_ref_support(k)[:, 0] + backend.support_foot_position[:2]
+        backend.step(walk.action(k, backend.lipm_state_support))
+        rot, pos = backend.foot_poses[side]
+        if step_start is None:
+            step_start = pos[:2].copy()
+        step_tilt = max(step_tilt, float(np.degrees(np.arccos(np.clip(rot[2, 2], -1.0, 1.0)))))
+        step_slide = max(step_slide, float(np.linalg.norm(pos[:2] - step_start)))
+        if backend.support_side != side:  # touchdown: close this step's record
+            tilts.append(step_tilt)
+            slides.append(step_slide)
+            step_tilt, step_start, step_slide = 0.0, None, 0.0
+        z = backend.true_zmp
+        rows["t"].append((k + 1) * walk.dt)
+        rows["com"].append(backend.true_com[:2])
+        rows["com_des"].append(backend.desired_state[:, 0])
+        rows["zmp"].append(z if z is not None else (np.nan, np.nan))
+        rows["zmp_ref"].append(pref)
+        rows["zmp_des"].append(backend.desired_state[:, 2])
+        rows["support"].append(side)
+        if backend.fallen:
+            fell_at = (k + 1) * walk.dt
+            if stop_on_fall:
+                break
+    out = {k: np.array(v, dtype=float) for k, v in rows.items()}
+    out["sole_tilt_deg"] = np.array(tilts)
+    out["sole_slide"] = np.array(slides)
+    out["fell_at"] = fell_at
+    return out
+
+
+def tracking_summary(log: dict, skip: float = 0.5) -> dict:
+    """RMS tracking errors per plane (m) after ``skip`` s, and worst sole tilt (deg) / slide (m)."""
+    keep = log["t"] > skip
+    zmp_err = log["zmp"][keep] - log["zmp_ref"][keep]
+    com_err = log["com"][keep] - log["com_des"][keep]
+    return {
+        "zmp_rms": np.sqrt(np.nanmean(zmp_err**2, axis=0)),
+        "com_rms": np.sqrt(np.mean(com_err**2, axis=0)),
+        "max_sole_tilt_deg": float(log["sole_tilt_deg"].max()) if log["sole_tilt_deg"].size else 0.0,
+        "max_sole_slide": float(log["sole_slide"].max()) if log["sole_slide"].size else 0.0,
+        "fell_at": log["fell_at"],
+        "duration": float(log["t"][-1]) if log["t"].size else 0.0,
+    }

@@ -1,0 +1,137 @@
+"""Walking engine of the PyBullet Nao: short walks, determinism, several simulations, inputs."""
+
+import numpy as np
+import pytest
+
+from nao_balance_env.backends.bullet.engine import LEFT, RIGHT, BulletConfig, NaoBulletBackend
+from nao_balance_env.backends.bullet.reference import NominalWalk, run_nominal_walk, tracking_summary
+from nao_balance_env.backends.bullet.swing import SwingTrajectory
+
+
+@pytest.fixture(scope="module")
+def backend():
+    b = NaoBulletBackend()
+    yield b
+    b.close()
+
+
+def test_walk_5s_forward_does_not_fall(backend):
+    log = run_nominal_walk(backend, NominalWalk(step_length=0.03), 5.0)
+    s = tracking_summary(log)
+    assert s["fell_at"] is None
+    assert log["com"][-1, 0] > 0.45  # 20 steps of 30 mm, minus the start
+    assert np.all(s["com_rms"] < 0.005)
+    assert s["max_sole_tilt_deg"] < 2.0
+    assert s["max_sole_slide"] < 0.002
+
+
+def _noisy_run(b, seed, cycles=60):
+    walk = NominalWalk(step_length=0.03)
+    b.reset(RIGHT, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing,
+            rng=np.random.default_rng(seed))
+    out = []
+    for k in range(cycles):
+        b.step(walk.action(k, b.lipm_state_support))
+        out.append(np.concatenate([b.com, b.com_vel, b.true_com, b.joint_targets, b.lipm_state.ravel()]))
+    return np.array(out)
+
+
+def test_same_seed_is_bit_identical():
+    cfg = BulletConfig(com_noise=0.001, com_vel_noise=0.01, zmp_noise=0.002)
+    a, b = NaoBulletBackend(cfg), NaoBulletBackend(cfg)
+    try:
+        r1 = _noisy_run(a, 7)
+        r2 = _noisy_run(b, 7)
+        r3 = _noisy_run(a, 7)  # after a reset of the same simulation
+        r4 = _noisy_run(a, 8)
+    finally:
+        a.close()
+        b.close()
+    assert np.array_equal(r1, r2)
+    assert np.array_equal(r1, r3)
+    assert not np.array_equal(r1, r4)
+
+
+def test_interleaved_simulations_do_not_interfere():
+    walk = NominalWalk(step_length=0.03)
+    solo = NaoBulletBackend()
+    pair = [NaoBulletBackend(), NaoBulletBackend()]
+    try:
+        ref = _noisy_run(solo, 1, cycles=30)
+        for b in pair:
+            b.reset(RIGHT, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing,
+                    rng=np.random.default_rng(1))
+        logs = [[], []]
+        for k in range(30):
+            for i, b in enumerate(pair):
+                b.step(walk.action(k, b.lipm_state_support))
+                logs[i].append(np.concatenate([b.com, b.com_vel, b.true_com, b.joint_targets, b.lipm_state.ravel()]))
+    finally:
+        solo.close()
+        for b in pair:
+            b.close()
+    assert np.array_equal(np.array(logs[0]), ref)
+    assert np.array_equal(np.array(logs[1]), ref)
+
+
+def test_named_quantities(backend):
+    walk = NominalWalk(step_length=0.0)
+    backend.reset(RIGHT, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+    for k in range(35):
+        backend.step(walk.action(k, backend.lipm_state_support))
+    assert backend.support_side == LEFT and backend.support_name == "left"
+    assert backend.step_index == 1
+    np.testing.assert_allclose(backend.support_foot_position[:2], [0.0, 0.05], atol=0.003)
+    assert backend.com.shape == (3,) and backend.com_vel.shape == (3,)
+    assert backend.zmp is not None and abs(backend.zmp[1] - 0.05) < 0.045
+    assert set(backend.foot_poses) == {LEFT, RIGHT}
+    assert backend.lipm_state.shape == (2, 3) and backend.desired_state.shape == (2, 3)
+    np.testing.assert_allclose(backend.lipm_state_support[:, 0], backend.lipm_state[:, 0] - [0.0, 0.05], atol=0.003)
+    assert backend.torso_pose[0][2] > 0.25 and not backend.fallen
+
+
+def test_bad_inputs(backend):
+    with pytest.raises(ValueError, match="action must be 5 finite numbers"):
+        backend.step([0.0, 0.0, 0.03, np.nan, 0.1])
+    with pytest.raises(ValueError, match="action must be 5 finite numbers"):
+        backend.step([0.0, 0.0, 0.03])
+    with pytest.raises(ValueError, match="support_side"):
+        backend.reset(support_side=0)
+    with pytest.raises(ValueError, match="lipm_state"):
+        backend.reset(lipm_state=np.zeros(3))
+    with pytest.raises(ValueError, match="substeps"):
+        BulletConfig(substeps=0)
+    with pytest.raises(ValueError, match="state_feedback"):
+        BulletConfig(state_feedback=(2.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="force"):
+        backend.push([1.0, 0.0], 0.1)
+
+
+def test_fall_detected_after_a_hard_push(backend):
+    walk = NominalWalk(step_length=0.0)
+    backend.reset(RIGHT, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+    backend.push([0.0, 60.0, 0.0], 0.1)
+    for k in range(150):
+        backend.step(walk.action(k, backend.lipm_state_support))
+        if backend.fallen:
+            break
+    assert backend.fallen
+
+
+def test_swing_replans_smoothly():
+    dt = 0.01
+    s = SwingTrajectory([0.0, -0.05, 0.0], 0.015)
+    pos, vel = [], []
+    for k in range(25):
+        target, rem = ((0.06, -0.05), (25 - k) * dt) if k < 10 else ((0.09, -0.07), (30 - k) * dt)
+        pos.append(s.advance(target, rem, dt).copy())
+        vel.append(s.vel.copy())
+    pos, vel = np.array(pos), np.array(vel)
+    # continuity: no jump in position or velocity at the re-plan (cycle 10)
+    assert np.abs(np.diff(pos, axis=0)).max() < 0.01
+    assert np.abs(np.diff(vel, axis=0)).max() < 0.12
+    assert pos[:, 2].max() == pytest.approx(0.015, abs=1e-3)
+    s2 = SwingTrajectory([0.0, -0.05, 0.0], 0.015)
+    for k in range(25):
+        p_end = s2.advance((0.06, -0.05), (25 - k) * dt, dt)
+    np.testing.assert_allclose(p_end, [0.06, -0.05, 0.0], atol=1e-12)
