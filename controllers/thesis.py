@@ -42,6 +42,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from nao_balance_env.lipm import dot3
+
 from .base import Controller, Situation
 
 __all__ = ["ThesisController", "THESIS_ALPHA", "THESIS_BETA"]
@@ -67,8 +69,11 @@ class ThesisController(Controller):
     name = "thesis"
 
     def __init__(self, config, obs_names=None, alpha: float = THESIS_ALPHA, beta: float = THESIS_BETA,
-                 penalty: float = 1e6) -> None:  # fmt: skip
+                 penalty: float = 1e6, landing_limits: str = "penalty") -> None:  # fmt: skip
         super().__init__(config, obs_names)
+        if landing_limits not in ("penalty", "clamp"):
+            raise ValueError(f"landing_limits must be 'penalty' or 'clamp', got {landing_limits!r}")
+        self.landing_limits = landing_limits
         for label, value in (("alpha", alpha), ("beta", beta), ("penalty", penalty)):
             if not np.isfinite(value) or value < 0:
                 raise ValueError(f"{label} must be finite and >= 0, got {value!r}")
@@ -81,7 +86,7 @@ class ThesisController(Controller):
         self._poly_mid = np.array([sum(config.polygon_x), sum(config.polygon_y)]) / 2.0
         self._poly_half = np.array([config.polygon_x[1] - config.polygon_x[0], config.polygon_y[1] - config.polygon_y[0]]) / 2.0
         # per-candidate tables, row s: [kappa/r, (m_nom - m')/r, J2/r^2, (p_ref - last)/r,
-        # P[s], P[N] - P[s], tail_1(s) .. tail_nf(s)]; with r the residual of the
+        # 1/|a|^2, dt sum_j a_j, P[s], P[N] - P[s], tail_1(s) .. tail_nf(s)]; with r the residual of the
         # nominal plan, D = beta |a|^2 + alpha b^2: kappa = beta r / D, m' = m_nom - alpha b r / D,
         # J2 = alpha beta r^2 / D, last = p_ref - kappa dt sum_j a_j
         rs = self.sums
@@ -90,10 +95,12 @@ class ThesisController(Controller):
         b = rs.P[rs.n] - rs.P[s_all]
         den = self.beta * rs.h_p(s_all) + self.alpha * b**2
         tails = rs.tail_table(rs.P, config.n_following)
+        a2 = rs.h_p(s_all)
         self._tables = np.column_stack(
             [self.beta / den, self.alpha * b / den, self.alpha * self.beta / den,
-             self.beta * rs.sum_a(s_all) / den, rs.P[s_all], b, tails]
+             self.beta * rs.sum_a(s_all) / den, 1.0 / a2, rs.sum_a(s_all), rs.P[s_all], b, tails]
         )  # fmt: skip
+        self._n_fixed = 6  # the columns from here on multiply [p_ref, m_nom, offsets]
         self._tables.setflags(write=False)
 
     def solve(self, sit: Situation, candidates: np.ndarray):
@@ -108,14 +115,26 @@ class ThesisController(Controller):
         coef = np.concatenate(
             [sit.p_ref[:, None, :], sit.landing_nominal[:, None, :], np.swapaxes(sit.offsets, 1, 2)], axis=1
         )  # (n, 2 + n_following, 2)
-        r = (sit.x @ self.gains.closed_loop_row)[:, None, :] + np.matmul(tab[..., 4:], coef)
-        return {
-            "kappa": r * tab[..., 0:1],
-            "landing": sit.landing_nominal[:, None, :] - r * tab[..., 1:2],
-            "J2": r * r * tab[..., 2:3],
-            "last_zmp": sit.p_ref[:, None, :] - r * tab[..., 3:4],
-            "r": r,
-        }
+        k = self._n_fixed
+        # stacked matmul: one (K, 2 + n_f) @ (2 + n_f, 2) product per env, the same whatever the
+        # batch size (unlike a 2-D ``x @ v``, which BLAS blocks by the number of rows)
+        r = dot3(sit.x, self.gains.closed_loop_row)[:, None, :] + np.matmul(tab[..., k:], coef)
+        m_nom = sit.landing_nominal[:, None, :]
+        kappa = r * tab[..., 0:1]
+        landing = m_nom - r * tab[..., 1:2]
+        j2 = r * r * tab[..., 2:3]
+        free = landing
+        if self.landing_limits == "clamp":
+            # J2 is convex in m'_c: where the free optimum breaks a bound, the bounded optimum has
+            # m'_c on that bound and u' alone absorbs the rest of the non-divergent residual
+            landing = np.clip(free, sit.landing_lo[:, None, :], sit.landing_hi[:, None, :])
+            at = landing != free
+            if at.any():
+                r_fix = r + tab[..., 7:8] * (landing - m_nom)  # b m' + c_bar
+                kappa = np.where(at, r_fix * tab[..., 4:5], kappa)
+                j2 = np.where(at, self.alpha * r_fix * r_fix * tab[..., 4:5] + self.beta * (landing - m_nom) ** 2, j2)
+        last = sit.p_ref[:, None, :] - kappa * tab[..., 5:6]
+        return {"kappa": kappa, "landing": landing, "landing_free": free, "J2": j2, "last_zmp": last, "r": r}
 
     @property
     def last_info(self) -> dict:

@@ -1,5 +1,8 @@
 """The ``nao-balance`` command line.
 
+``nao-balance reproduce-thesis --out DIR`` — the thesis's Sec. 5.1 tables and figures
+(:mod:`nao_balance_env.reproduce`).
+
 ``nao-balance evaluate`` — run controllers on a suite and write ``episodes.csv``,
 ``summary.json``, ``summary.md`` and a PNG; with no arguments: the four controllers on 100
 episodes of ``push-random`` on the point-mass backend, into ``results/evaluate``.
@@ -32,6 +35,13 @@ def _parser() -> argparse.ArgumentParser:
                     help="comma-separated controller names")  # fmt: skip
     ev.add_argument("--sigma", type=float, default=None, help="sigma (m) for thesis-random")
     ev.add_argument("--out", default="results/evaluate", help="output directory")
+    rt = sub.add_parser("reproduce-thesis", help="reproduce the thesis's Sec. 5.1 tables and figures")
+    rt.add_argument("--out", default="results/thesis", help="output directory (default results/thesis)")
+    rt.add_argument("--episodes", type=int, default=1000, help="episodes per sigma (default 1000)")
+    rt.add_argument("--seed", type=int, default=0, help="suite seed (default 0)")
+    rt.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    rt.add_argument("--beta-sweep", default="", help="comma-separated beta values (1/m^2) to sweep at sigma 3 mm")
+    rt.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
 
 
@@ -68,6 +78,32 @@ def _evaluate(args) -> int:
     return 0
 
 
+def _reproduce(args) -> int:
+    from .reproduce import reproduce_thesis
+
+    if args.episodes < 1:
+        return _fail(f"--episodes must be >= 1, got {args.episodes}")
+    if args.workers < 1:
+        return _fail(f"--workers must be >= 1, got {args.workers}")
+    try:
+        sweep = [float(v) for v in args.beta_sweep.split(",") if v.strip()]
+    except ValueError:
+        return _fail(f"--beta-sweep must be comma-separated numbers, got {args.beta_sweep!r}")
+    if any(not (b >= 0) for b in sweep):
+        return _fail(f"--beta-sweep values must be >= 0, got {sweep}")
+    tables = reproduce_thesis(args.out, episodes=args.episodes, seed=args.seed, workers=args.workers,
+                              beta_sweep=sweep, progress=not args.no_progress)  # fmt: skip
+    for name in ("table_5_1", "table_5_2", "table_5_3", "beta_sweep"):
+        path = f"{args.out}/{name}.md"
+        try:
+            with open(path) as fh:
+                print(fh.read())
+        except FileNotFoundError:
+            pass
+    print(f"wrote tables, figures and manifest.json to {args.out} in {tables['seconds']:.1f} s")
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of the ``nao-balance`` console script."""
     args = _parser().parse_args(argv)
@@ -75,6 +111,8 @@ def main(argv=None) -> int:
         if args.command is None:
             args = _parser().parse_args(["evaluate"])
         return _evaluate(args)
+    if args.command == "reproduce-thesis":
+        return _reproduce(args)
     return _fail(f"unknown command {args.command!r}")  # pragma: no cover - argparse rejects first
 
 

@@ -44,6 +44,7 @@ __all__ = [
     "preview_control",
     "nondivergent_residual",
     "series_discretisation",
+    "dot3",
 ]
 
 
@@ -196,6 +197,16 @@ def preview_gains(
     )
 
 
+def dot3(x, v) -> np.ndarray:
+    """``x[..., :3] . v`` written out element by element.
+
+    Unlike ``x @ v`` (BLAS, whose blocking depends on the batch size) the result of each row
+    does not depend on how many rows are computed together, so a batch of N episodes equals N
+    single-episode runs bit for bit.
+    """
+    return x[..., 0] * v[0] + x[..., 1] * v[1] + x[..., 2] * v[2]
+
+
 def step_state(gains: PreviewGains, x, u, accel=0.0) -> np.ndarray:
     """Advance the LIPM one cycle: ``A x + B u + B_accel accel``.
 
@@ -205,9 +216,10 @@ def step_state(gains: PreviewGains, x, u, accel=0.0) -> np.ndarray:
         accel: (...) external horizontal CoM acceleration (m/s^2), e.g. push force / mass.
     """
     x = np.asarray(x, dtype=float)
-    u = np.asarray(u, dtype=float)[..., None]
-    accel = np.asarray(accel, dtype=float)[..., None]
-    return x @ gains.A.T + u * gains.B + accel * gains.B_accel
+    u = np.asarray(u, dtype=float)
+    accel = np.asarray(accel, dtype=float)
+    a, b, ba = gains.A, gains.B, gains.B_accel
+    return np.stack([dot3(x, a[i]) + u * b[i] + accel * ba[i] for i in range(3)], axis=-1)
 
 
 def _check_preview(gains: PreviewGains, p_ref_future) -> np.ndarray:
@@ -228,7 +240,7 @@ def preview_control(gains: PreviewGains, x, p_ref_future) -> np.ndarray:
         p_ref_future: (..., N_L) reference ZMP ``p_ref(k+1) .. p_ref(k+N_L)`` (m).
     """
     p_ref_future = _check_preview(gains, p_ref_future)
-    return -(np.asarray(x, dtype=float) @ gains.G_x) + p_ref_future @ gains.G_d
+    return -dot3(np.asarray(x, dtype=float), gains.G_x) + p_ref_future @ gains.G_d
 
 
 def nondivergent_residual(gains: PreviewGains, x, p_ref_future) -> np.ndarray:
@@ -238,4 +250,4 @@ def nondivergent_residual(gains: PreviewGains, x, p_ref_future) -> np.ndarray:
     CoM from diverging. Under the preview law it equals ``p(k+1) - p_ref(k+1)``.
     """
     p_ref_future = _check_preview(gains, p_ref_future)
-    return np.asarray(x, dtype=float) @ gains.closed_loop_row + p_ref_future @ gains.G_r
+    return dot3(np.asarray(x, dtype=float), gains.closed_loop_row) + p_ref_future @ gains.G_r

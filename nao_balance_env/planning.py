@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .lipm import PreviewGains
+from .lipm import PreviewGains, dot3
 
 __all__ = ["ReferenceSums"]
 
@@ -134,12 +134,12 @@ class ReferenceSums:
             + np.asarray(m) * row[..., 2]
             + np.sum(offsets * row[..., 3:], axis=-1)
         )
-        return -(np.asarray(x) @ self.gains.G_x) + ff
+        return -dot3(np.asarray(x), self.gains.G_x) + ff
 
     def residual(self, x, p0, kappa, s, m, offsets) -> np.ndarray:
         """Non-divergent residual (3.14) (m) of a plan; ``x`` is ``(..., 3)``."""
         rr = self.weighted(self.P, self.h_p(s), p0, kappa, s, m, offsets)
-        return np.asarray(x) @ self.gains.closed_loop_row + rr
+        return dot3(np.asarray(x), self.gains.closed_loop_row) + rr
 
     def rate_profile(self, kappa, s) -> np.ndarray:
         """Explicit ``u'(k+j)`` (m/s), ``(..., N_L)``, zero for ``j >= s``: for checks and plots."""
