@@ -7,7 +7,7 @@ import pybullet as p
 import pytest
 
 from nao_balance_env.backends.bullet.kinematics import FOOT_OFFSET, Kinematics
-from nao_balance_env.backends.bullet.model import LEG_JOINTS, URDF_PATH
+from nao_balance_env.backends.bullet.model import HELD_UPPER_BODY_ANGLES, LEG_JOINTS, URDF_PATH
 
 KIN = Kinematics()
 SIDES = ("left", "right")
@@ -113,3 +113,24 @@ def test_ik_bad_input():
         KIN.leg_ik("left", np.eye(3), np.array([np.nan, 0, 0]))
     with pytest.raises(ValueError, match=r"\(3, 3\)"):
         KIN.leg_ik("left", np.eye(2), np.zeros(3))
+
+
+def test_link_points_flat_match_forward_kinematics():
+    """The mass points of the engine's multibody-ZMP prediction are the FK link CoMs."""
+    kin = Kinematics(upper_body_angles=HELD_UPPER_BODY_ANGLES)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        ql = (0.0, *rng.uniform(-0.3, 0.3, 5))
+        qr = (0.0, *rng.uniform(-0.3, 0.3, 5))
+        angles = dict(HELD_UPPER_BODY_ANGLES)
+        angles.update(zip(LEG_JOINTS["left"], ql, strict=True))
+        angles.update(zip(LEG_JOINTS["right"], qr, strict=True))
+        frames = kin.forward_kinematics(angles)
+        pts = np.array(kin.link_points_flat(ql, qr))
+        assert pts[:, 0].sum() == pytest.approx(kin.total_mass)
+        np.testing.assert_allclose(pts[:, 0] @ pts[:, 1:] / kin.total_mass, kin.com(angles), atol=1e-12)
+        leg_links = [kin.model.joint(n).child for n in LEG_JOINTS["left"] + LEG_JOINTS["right"]]
+        for (m, *xyz), name in zip(pts[1:], leg_links, strict=True):
+            r, p = frames[name]
+            assert m == kin.model.links[name].mass
+            np.testing.assert_allclose(xyz, p + r @ np.asarray(kin.model.links[name].com), atol=1e-12)

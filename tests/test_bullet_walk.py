@@ -135,3 +135,18 @@ def test_swing_replans_smoothly():
     for k in range(25):
         p_end = s2.advance((0.06, -0.05), (25 - k) * dt, dt)
     np.testing.assert_allclose(p_end, [0.06, -0.05, 0.0], atol=1e-12)
+
+
+
+def test_joint_velocity_clamp_is_the_fastest_joint_limit(backend):
+    """PyBullet keeps one maxJointVelocity per multibody; it must not cap the knee at the roll limit."""
+    import pybullet as pb
+
+    walk = NominalWalk(step_length=0.03)
+    backend.reset(RIGHT, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+    peak = 0.0
+    for k in range(60):
+        backend.step(walk.action(k, backend.lipm_state_support))
+        st = pb.getJointStates(backend.robot, backend._leg_all, physicsClientId=backend.client)
+        peak = max(peak, max(abs(s[1]) for s in st))
+    assert peak > 4.2  # the roll joints' 4.16 rad/s limit would clamp every joint

@@ -77,6 +77,17 @@ class BulletConfig:
         state_feedback: gains ``L = (L_c, L_v, L_p)`` blending measured into desired state for
             the estimate ``x_hat`` (0: desired state only; 1: measured only).
         com_iterations: full-body CoM correction iterations per cycle (warm-started).
+        dynamics_filter: EXPERIMENTAL, off by default. If True, correct the commanded CoM so
+            that the ZMP of the commanded multibody motion (not only of the LIPM) follows the
+            desired ZMP (Kajita et al. 2003 "dynamics filter", causal form: see
+            :meth:`NaoBulletBackend._dynamics_correction`). It cancels the model error mid-step,
+            but the offset kinks at support switches (amplified by ``z/(g dt^2)`` ~ 260) and the
+            measured CoP gets worse there; forward walking fell after 5 s in a 60 s test.
+        dynamics_filter_height: pendulum height (m) used to turn the predicted multibody-ZMP
+            error into a CoM correction (the correction moves mostly the torso, whose CoM is
+            higher than the whole-body CoM).
+        dynamics_filter_horizon: cycles of past and of predicted future error weighed by the
+            correction kernel.
         joint_time_constant: time constant (s) of the joint position servo; PyBullet's
             ``positionGain`` is ``physics_dt / joint_time_constant`` so the servo does not
             change with ``substeps``.
@@ -104,6 +115,9 @@ class BulletConfig:
     landing_lead: int = 1
     state_feedback: tuple = (0.0, 0.0, 0.0)
     com_iterations: int = 1
+    dynamics_filter: bool = False
+    dynamics_filter_height: float = 0.255
+    dynamics_filter_horizon: int = 50
     joint_time_constant: float = 0.02
     velocity_gain: float = 1.0
     rigid_upper_body: bool = True
@@ -119,11 +133,12 @@ class BulletConfig:
     fall_tilt: float = 0.6
 
     def __post_init__(self):
-        for name in ("dt", "com_height", "gravity", "fall_height", "fall_tilt", "joint_time_constant"):
+        for name in ("dt", "com_height", "gravity", "fall_height", "fall_tilt", "joint_time_constant",
+                     "dynamics_filter_height"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"BulletConfig.{name} must be a finite positive number, got {v!r}")
-        for name in ("substeps", "solver_iterations", "com_iterations"):
+        for name in ("substeps", "solver_iterations", "com_iterations", "dynamics_filter_horizon"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"BulletConfig.{name} must be an integer >= 1, got {v!r}")
@@ -175,6 +190,7 @@ class NaoBulletBackend:
         self.gains = preview_gains(dt=self.config.dt, com_height=self.config.com_height, gravity=self.config.gravity)
         self._A = np.asarray(self.gains.A)
         self._B = np.asarray(self.gains.B)
+        self._dyn_kernel = self._make_dyn_kernel()
         self.client = p.connect(p.DIRECT)
         if self.client < 0:
             raise RuntimeError("could not connect a PyBullet DIRECT client")
@@ -242,10 +258,14 @@ class NaoBulletBackend:
             masses.append(p.getDynamicsInfo(rid, i, physicsClientId=cid)[0])
             p.changeDynamics(rid, i, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
         p.changeDynamics(rid, -1, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
-        for _nm, i in self._joint_index.items():
-            jt = p.getJointInfo(rid, i, physicsClientId=cid)
-            if jt[2] == p.JOINT_REVOLUTE:
-                p.changeDynamics(rid, i, maxJointVelocity=float(jt[11]), physicsClientId=cid)
+        # PyBullet's maxJointVelocity is one value per multibody (btMultiBody::
+        # setMaxCoordinateVelocity), whichever link it is set on: use the fastest joint's limit
+        # as a safety clamp; the per-joint velocity limits are applied to the commands.
+        vmax_all = max(
+            float(p.getJointInfo(rid, i, physicsClientId=cid)[11]) for i in range(n)
+            if p.getJointInfo(rid, i, physicsClientId=cid)[2] == p.JOINT_REVOLUTE
+        )
+        p.changeDynamics(rid, -1, maxJointVelocity=vmax_all, physicsClientId=cid)
         if cfg.contact_stiffness > 0:
             for li in self._foot_link.values():
                 p.changeDynamics(
@@ -344,6 +364,15 @@ class NaoBulletBackend:
         self._qd_cmd = qd.copy()
         self._command(q, qd)
         self._torso_cmd = torso
+        pts = self._world_points(torso, q)
+        self._dyn_pts = [pts, pts]  # commanded mass points at the previous and current time
+        self._dc = [np.zeros(2), np.zeros(2)]  # CoM correction at the previous and current time
+        self._dyn_past = deque([np.zeros(2)] * cfg.dynamics_filter_horizon, maxlen=cfg.dynamics_filter_horizon)
+        self._dyn_step = []  # side-normalised error per phase of the current step
+        self._dyn_last = []  # ... of the last completed step (the prediction of the next ones)
+        self._phase = 0
+        self._dyn_warm = 1
+        self._com_offset_unc = self._com_offset
         self._measure()
         self._x_hat = self._estimate()
 
@@ -417,6 +446,7 @@ class NaoBulletBackend:
         touchdown = n_rem == 1
         # 1-2: estimate and desired LIPM state
         x_hat = self._x_hat
+        p_des_now = self._x_des[:, 2].copy()
         self._x_des = x_hat @ self._A.T + u[:, None] * self._B
         # 3: swing foot
         target = self._support_pos[:2] + a[2:4]
@@ -425,6 +455,8 @@ class NaoBulletBackend:
         feet = {self.support_side: self._support_pos, -self.support_side: swing_pos}
         # 4-5: posture
         com = np.array([self._x_des[0, 0], self._x_des[1, 0], cfg.com_height])
+        dc_next = self._dynamics_correction(n_rem) if cfg.dynamics_filter else np.zeros(2)
+        com[:2] += dc_next
         torso, q = self._solve_posture(com, feet, cfg.com_iterations)
         q = np.clip(q, self._q_cmd - self._vmax * dt, self._q_cmd + self._vmax * dt)
         hyp = 0.5 * (q[0] + q[6])  # one motor on the real robot
@@ -449,6 +481,10 @@ class NaoBulletBackend:
         self._qd_cmd = v1
         self._q_cmd = q
         self._torso_cmd = torso
+        if cfg.dynamics_filter:
+            self._record_dynamics_error(com - np.array([dc_next[0], dc_next[1], 0.0]), feet, p_des_now)
+            self._dc = [self._dc[1], dc_next]
+        self._phase += 1
         self.time += dt
         self.cycle += 1
         self._feet_world[-self.support_side] = swing_pos
@@ -456,6 +492,104 @@ class NaoBulletBackend:
         if touchdown:
             self._switch_support()
         self._x_hat = self._estimate()
+
+    # ------------------------------------------------------------------ dynamics filter
+    def _make_dyn_kernel(self) -> np.ndarray:
+        """Weights ``w[n]``, ``n = -N..N``, of the bounded solution of the discrete LIPM.
+
+        ``d(k) - (d(k+1) - 2 d(k) + d(k-1)) / (w0^2 dt^2) = -e(k)`` has the solution
+        ``d(k) = -sum_n K r^|n| e(k+n)`` with ``r`` the stable root; truncated to ``|n| <= N``
+        and normalised so a constant error gives ``d = -e``.
+        """
+        cfg = self.config
+        a = cfg.dynamics_filter_height / (cfg.gravity * cfg.dt**2)
+        r = ((1 + 2 * a) - math.sqrt((1 + 2 * a) ** 2 - 4 * a * a)) / (2 * a)
+        n = np.arange(-cfg.dynamics_filter_horizon, cfg.dynamics_filter_horizon + 1)
+        w = r ** np.abs(n)
+        return w / w.sum()
+
+    def _world_points(self, torso, q) -> np.ndarray:
+        """(13, 4) commanded mass points ``[m, x, y, z]`` in world (torso upright at ``torso``)."""
+        pts = np.array(self.kin.link_points_flat(q[:6], q[6:]))
+        pts[:, 1:] += torso
+        return pts
+
+    def _dynamics_correction(self, n_rem: int) -> np.ndarray:
+        """CoM offset (2,) for the end of this cycle that cancels the multibody-ZMP error.
+
+        The error ``e`` (multibody ZMP of the commanded motion minus the desired LIPM ZMP,
+        without the correction's own effect) is known up to the previous time; the rest of
+        the kernel window is predicted from the last completed step's error pattern (same
+        phase; lateral part mirrored with the support side), assuming steps repeat. The
+        offset is the kernel-weighted error with opposite sign (:meth:`_make_dyn_kernel`).
+        """
+        nh = self.config.dynamics_filter_horizon
+        w = self._dyn_kernel
+        # window times k+1-N .. k+1+N; known: up to k-1 (the last N-1 entries of the past)
+        past = np.array(self._dyn_past)  # e(k-N) .. e(k-1)
+        acc = w[: nh - 1] @ past[1:]
+        last = self._dyn_last
+        if last:
+            side = self.support_side
+            pred = np.zeros((nh + 2, 2))  # e(k) .. e(k+1+N)
+            j, n_cur, n_last = self._phase, self._phase + n_rem, len(last)
+            for i in range(nh + 2):
+                ph, sgn = j + i, side
+                if ph >= n_cur:
+                    ph -= n_cur
+                    sgn = -side
+                    while ph >= n_last:
+                        ph -= n_last
+                        sgn = -sgn
+                if ph < n_last:
+                    e = last[ph]
+                    pred[i, 0] = e[0]
+                    pred[i, 1] = sgn * e[1]
+            acc = acc + w[nh - 1:] @ pred
+        return -acc
+
+    def _record_dynamics_error(self, com, feet, p_des_now) -> None:
+        """Multibody-ZMP error at the start of this cycle (time k) of the *uncorrected* motion.
+
+        The uncorrected motion (full-body CoM at the desired LIPM CoM ``com``; its own
+        warm-started posture iteration) does not depend on the correction, so the filter is
+        a pure feedforward (no loop through the error). Centred second differences of the
+        mass points at times k-1, k, k+1; the rotational inertia of the links is neglected.
+        """
+        cfg = self.config
+        kin = self.kin
+        lf, rf = feet[LEFT], feet[RIGHT]
+        ox, oy, oz = self._com_offset_unc
+        tx, ty, tz = float(com[0]) - ox, float(com[1]) - oy, float(com[2]) - oz
+        ql = kin.leg_ik_flat("left", (lf[0] - tx, lf[1] - ty, lf[2] - tz))
+        qr = kin.leg_ik_flat("right", (rf[0] - tx, rf[1] - ty, rf[2] - tz))
+        self._com_offset_unc = kin.com_from_legs_flat(ql, qr)
+        pts = np.array(kin.link_points_flat(ql, qr))
+        pts[:, 1] += tx
+        pts[:, 2] += ty
+        pts[:, 3] += tz
+        p0, p1 = self._dyn_pts
+        m = p1[:, 0]
+        acc = (pts[:, 1:] - 2.0 * p1[:, 1:] + p0[:, 1:]) / cfg.dt**2
+        fz = m * (acc[:, 2] + cfg.gravity)
+        den = fz.sum()
+        zx = (fz @ p1[:, 1] - (m * acc[:, 0]) @ p1[:, 3]) / den
+        zy = (fz @ p1[:, 2] - (m * acc[:, 1]) @ p1[:, 3]) / den
+        self._dyn_pts = [p1, pts]
+        if self._dyn_warm:
+            # no motion history before the reset, or the difference spans a support switch
+            # (the support foot's reference jumps to the measured landing): hold the last value
+            self._dyn_warm -= 1
+            e = self._dyn_past[-1].copy()
+        else:
+            e = np.array([zx, zy]) - p_des_now
+        self._dyn_past.append(e)
+        self._dyn_step.append((float(e[0]), float(self.support_side * e[1])))
+
+    @property
+    def dynamics_offset(self) -> np.ndarray:
+        """CoM offset (2,) the dynamics filter added to the desired CoM in the last cycle (m)."""
+        return self._dc[1].copy()
 
     def push(self, force, duration: float, height: float = 0.0) -> None:
         """Push the torso with a world-frame ``force`` (3,) N for ``duration`` s.
@@ -493,6 +627,10 @@ class NaoBulletBackend:
         self._feet_world[-new] = old_pos
         self._swing = SwingTrajectory(old_pos, self.config.swing_height)
         self.step_index += 1
+        self._dyn_last = self._dyn_step
+        self._dyn_step = []
+        self._phase = 0
+        self._dyn_warm = 2
 
     # ------------------------------------------------------------------ sensing
     def _measure(self) -> None:
@@ -556,8 +694,10 @@ class NaoBulletBackend:
         m = self._meas
         xd = self._x_des
         x = xd.copy()
-        x[:, 0] += lc * (m.com[:2] - xd[:, 0])
-        x[:, 1] += lv * (m.com_vel[:2] - xd[:, 1])
+        # the engine's own dynamics-filter offset is not a LIPM state error
+        dc = self._dc[1]
+        x[:, 0] += lc * (m.com[:2] - dc - xd[:, 0])
+        x[:, 1] += lv * (m.com_vel[:2] - (dc - self._dc[0]) / self.config.dt - xd[:, 1])
         if m.zmp is not None:
             x[:, 2] += lp * (m.zmp - xd[:, 2])
         return x

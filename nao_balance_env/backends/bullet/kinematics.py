@@ -281,6 +281,44 @@ class Kinematics:
         inv = 1.0 / self.total_mass
         return (mx * inv, my * inv, mz * inv)
 
+    def link_points_flat(self, q_left, q_right) -> list:
+        """Mass points ``[(m, x, y, z), ...]`` (kg, m, torso frame) for HipYawPitch = 0 legs.
+
+        One point for the rigid upper body (torso, head and arms at their held angles) and one
+        per leg link (its CoM); the masses sum to :attr:`total_mass`. Same scalar math as
+        :meth:`com_from_legs_flat` (the walking engine's multibody-ZMP prediction).
+        """
+        m_up = self.total_mass - sum(self._leg_masses_t["left"]) - sum(self._leg_masses_t["right"])
+        ux, uy, uz = self._upper_moment
+        pts = [(m_up, ux / m_up, uy / m_up, uz / m_up)]
+        for side, q in (("left", q_left), ("right", q_right)):
+            g = self.legs[side]
+            m = self._leg_masses_t[side]
+            c = self._leg_coms_t[side]
+            ca, sa = math.cos(q[1]), math.sin(q[1])
+            hx, hy, hz = g.hip
+            b2 = q[2]
+            b3 = q[2] + q[3]
+            b4 = b3 + q[4]
+            pitches = (0.0, 0.0, b2, b3, b4, b4)
+            kx, ky, kz = _rxry(ca, sa, math.cos(b2), math.sin(b2), 0.0, 0.0, -g.thigh)
+            ax, ay, az = _rxry(ca, sa, math.cos(b3), math.sin(b3), 0.0, 0.0, -g.tibia)
+            knee = (hx + kx, hy + ky, hz + kz)
+            ankle = (knee[0] + ax, knee[1] + ay, knee[2] + az)
+            origins = ((hx, hy, hz), (hx, hy, hz), (hx, hy, hz), knee, ankle, ankle)
+            for i in range(6):
+                cx, cy, cz = c[i]
+                if i == 5:
+                    c5, s5 = math.cos(q[5]), math.sin(q[5])
+                    cy, cz = c5 * cy - s5 * cz, s5 * cy + c5 * cz
+                if i == 0:
+                    rx, ry, rz = cx, cy, cz
+                else:
+                    rx, ry, rz = _rxry(ca, sa, math.cos(pitches[i]), math.sin(pitches[i]), cx, cy, cz)
+                o = origins[i]
+                pts.append((m[i], o[0] + rx, o[1] + ry, o[2] + rz))
+        return pts
+
     # ------------------------------------------------------------------ IK
     def leg_ik(self, side: str, rot, pos, clip: bool = False) -> np.ndarray:
         """Leg angles (6, rad, hip to ankle) that put the foot centre at ``pos`` with ``rot``.
