@@ -1,7 +1,8 @@
 """Policy-like balance controllers with the stable-baselines3 predictor interface.
 
 ``controllers.make(name, env, **params)`` builds one from an env (or its config); the names are
-``"thesis"``, ``"nishiwaki_kagami"``, ``"urata"`` and ``"nominal"``.
+``"thesis"``, ``"nishiwaki_kagami"``, ``"urata"`` and ``"nominal"``; ``"residual:DIR"`` loads a
+residual trained by :func:`nao_balance_env.residual.train`.
 """
 
 from __future__ import annotations
@@ -44,7 +45,15 @@ def make(name: str, env, **params) -> Controller:
 
     Raises:
         ValueError: unknown name (the message lists the known ones).
+        FileNotFoundError: ``residual:DIR`` with no trained residual in DIR.
     """
+    if isinstance(name, str) and name.startswith("residual:"):
+        from nao_balance_env.residual import ResidualController
+
+        from .base import config_and_names
+
+        config, names = config_and_names(env)
+        return ResidualController(name[len("residual:") :], config, names)
     try:
         cls = CONTROLLERS[name]
     except KeyError:

@@ -1,18 +1,25 @@
 """The ``nao-balance`` command line.
 
-``nao-balance reproduce-thesis --out DIR`` — the thesis's Sec. 5.1 tables and figures
-(:mod:`nao_balance_env.reproduce`).
+* ``nao-balance evaluate`` — run controllers on an episode suite and write ``episodes.csv``,
+  ``summary.json``, ``summary.md`` and PNG plots; with no arguments: the four controllers on 100
+  episodes of ``push-random`` on the point-mass backend, into ``results/evaluate``.
+* ``nao-balance reproduce-thesis --out DIR`` — the thesis's Sec. 5.1 tables and figures
+  (:mod:`nao_balance_env.reproduce`).
+* ``nao-balance train --base NAME --algo {ppo,sac} --timesteps T --out DIR`` — a residual policy
+  (:mod:`nao_balance_env.residual`); ``--resume`` continues a run.
+* ``nao-balance video`` — needs the PyBullet env, not available in this version.
 
-``nao-balance evaluate`` — run controllers on a suite and write ``episodes.csv``,
-``summary.json``, ``summary.md`` and a PNG; with no arguments: the four controllers on 100
-episodes of ``push-random`` on the point-mass backend, into ``results/evaluate``.
+Bad input (unknown suite, controller, backend, unreadable model) exits with status 2 and a
+message naming it.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
+from pathlib import Path
 
 import controllers
 
@@ -32,9 +39,13 @@ def _parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=100, help="episodes in the suite (default 100)")
     ev.add_argument("--seed", type=int, default=0, help="suite seed (default 0)")
     ev.add_argument("--controllers", default="thesis,nishiwaki_kagami,urata,nominal",
-                    help="comma-separated controller names")  # fmt: skip
+                    help="comma-separated controller names, or residual:DIR")  # fmt: skip
+    ev.add_argument("--reference", default=None, help="controller for the paired McNemar test (default: first)")
     ev.add_argument("--sigma", type=float, default=None, help="sigma (m) for thesis-random")
+    ev.add_argument("--workers", type=int, default=1, help="worker processes (results do not depend on it)")
+    ev.add_argument("--bisection", action="store_true", help="also find the largest survivable impulses")
     ev.add_argument("--out", default="results/evaluate", help="output directory")
+    ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     rt = sub.add_parser("reproduce-thesis", help="reproduce the thesis's Sec. 5.1 tables and figures")
     rt.add_argument("--out", default="results/thesis", help="output directory (default results/thesis)")
     rt.add_argument("--episodes", type=int, default=1000, help="episodes per sigma (default 1000)")
@@ -42,6 +53,18 @@ def _parser() -> argparse.ArgumentParser:
     rt.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     rt.add_argument("--beta-sweep", default="", help="comma-separated beta values (1/m^2) to sweep at sigma 3 mm")
     rt.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    tr = sub.add_parser("train", help="train a residual policy on top of a planner")
+    tr.add_argument("--base", default="thesis", help="base controller (default thesis)")
+    tr.add_argument("--backend", default="lipm", help=f"one of {list(BACKENDS)} (default lipm)")
+    tr.add_argument("--algo", default="ppo", help="ppo or sac (default ppo)")
+    tr.add_argument("--timesteps", type=int, default=100_000, help="environment steps (default 100000)")
+    tr.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers (default 2)")
+    tr.add_argument("--seed", type=int, default=0, help="training seed (default 0)")
+    tr.add_argument("--checkpoint-every", type=int, default=50_000, help="steps between checkpoints")
+    tr.add_argument("--resume", action="store_true", help="continue the run in --out")
+    tr.add_argument("--out", default="results/residual", help="run directory")
+    vd = sub.add_parser("video", help="render an episode to GIF/MP4 (PyBullet env)")
+    vd.add_argument("--out", default="results/episode.gif")
     return p
 
 
@@ -50,30 +73,54 @@ def _fail(message: str) -> int:
     return 2
 
 
-def _evaluate(args) -> int:
-    from .evaluation import evaluate, markdown_table, write_outputs
+def _check_backend(backend: str) -> str | None:
+    if backend not in BACKENDS:
+        return f"unknown backend {backend!r}; known backends: {list(BACKENDS)}"
+    return None
 
-    if args.backend not in BACKENDS:
-        return _fail(f"unknown backend {args.backend!r}; known backends: {list(BACKENDS)}")
-    if args.backend == "bullet":
-        return _fail("backend 'bullet' (NaoBalance-v0) is not available yet in this version; use --backend lipm")
+
+def _evaluate(args) -> int:
+    from .config import BalanceConfig
+    from .evaluation import evaluate, markdown_table, max_survivable_impulse, plot_impulses, write_outputs
+
+    problem = _check_backend(args.backend)
+    if problem:
+        return _fail(problem)
     if args.suite not in SUITES:
         return _fail(f"unknown suite {args.suite!r}; known suites: {list(SUITES)}")
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
+    if not names:
+        return _fail("--controllers is empty")
     for n in names:
-        if n not in controllers.CONTROLLERS:
-            return _fail(f"unknown controller {n!r}; known controllers: {sorted(controllers.CONTROLLERS)}")
-    if args.episodes < 1:
-        return _fail(f"--episodes must be >= 1, got {args.episodes}")
+        if n.startswith("residual:"):
+            path = Path(n[len("residual:") :])
+            if not (path / "residual.json").is_file() or not (path / "model.zip").is_file():
+                return _fail(f"cannot read a trained residual at {str(path)!r} (need residual.json and model.zip)")
+        elif n not in controllers.CONTROLLERS:
+            return _fail(f"unknown controller {n!r}; known controllers: {sorted(controllers.CONTROLLERS)} or residual:DIR")
+    if args.reference is not None and args.reference not in names:
+        return _fail(f"--reference {args.reference!r} is not among --controllers {names}")
+    if args.episodes < 1 or args.workers < 1:
+        return _fail(f"--episodes and --workers must be >= 1, got {args.episodes} and {args.workers}")
     params = {"sigma": args.sigma} if args.sigma is not None else {}
     try:
         suite = make_suite(args.suite, seed=args.seed, episodes=args.episodes, **params)
     except ValueError as exc:
         return _fail(str(exc))
     t0 = time.perf_counter()
-    results = evaluate(names, suite)
-    write_outputs(results, suite, args.out)
+    if args.backend == "bullet" and (args.suite.startswith("thesis") or args.bisection):
+        return _fail(f"suite {args.suite!r} / --bisection need the point-mass backend (--backend lipm)")
+    results = evaluate(names, suite, workers=args.workers, reference=args.reference, progress=not args.no_progress,
+                       backend=args.backend)  # fmt: skip
+    write_outputs(results, suite, args.out, backend=args.backend)
     print(markdown_table(results, f"{suite.name} v{suite.version} (seed {suite.seed}), backend {args.backend}"))
+    if args.bisection:
+        found = [max_survivable_impulse(n, BalanceConfig()) for n in names]
+        Path(args.out, "max_impulse.json").write_text(json.dumps(found, indent=2))
+        plot_impulses(found, Path(args.out, "max_impulse.png"))
+        for f in found:
+            print(f"{f['controller']}: largest survivable impulse, worst direction and phase "
+                  f"{min(map(min, f['impulse_Ns'])):.3f} N s")  # fmt: skip
     print(f"wrote {args.out}/summary.md, summary.json, episodes.csv and plots in {time.perf_counter() - t0:.1f} s")
     return 0
 
@@ -94,25 +141,50 @@ def _reproduce(args) -> int:
     tables = reproduce_thesis(args.out, episodes=args.episodes, seed=args.seed, workers=args.workers,
                               beta_sweep=sweep, progress=not args.no_progress)  # fmt: skip
     for name in ("table_5_1", "table_5_2", "table_5_3", "beta_sweep"):
-        path = f"{args.out}/{name}.md"
-        try:
-            with open(path) as fh:
-                print(fh.read())
-        except FileNotFoundError:
-            pass
+        path = Path(args.out, f"{name}.md")
+        if path.exists():
+            print(path.read_text())
     print(f"wrote tables, figures and manifest.json to {args.out} in {tables['seconds']:.1f} s")
+    return 0
+
+
+def _train(args) -> int:
+    from .residual import ALGOS, train
+
+    problem = _check_backend(args.backend)
+    if problem:
+        return _fail(problem)
+    if args.backend != "lipm":
+        return _fail("training on backend 'bullet' is not available yet; use --backend lipm")
+    if args.algo not in ALGOS:
+        return _fail(f"unknown algorithm {args.algo!r}; known: {list(ALGOS)}")
+    if args.base not in controllers.CONTROLLERS:
+        return _fail(f"unknown base controller {args.base!r}; known controllers: {sorted(controllers.CONTROLLERS)}")
+    if args.timesteps < 1 or args.envs < 1:
+        return _fail(f"--timesteps and --envs must be >= 1, got {args.timesteps} and {args.envs}")
+    if args.resume and not Path(args.out, "model.zip").is_file():
+        return _fail(f"--resume: no model.zip in {args.out!r}")
+    out = train(args.base, args.out, algo=args.algo, backend=args.backend, timesteps=args.timesteps,
+                n_envs=args.envs, seed=args.seed, resume=args.resume, checkpoint_every=args.checkpoint_every)  # fmt: skip
+    print(f"trained {out['steps']} steps ({out['total_timesteps']} in total) in {out['wall_s']:.1f} s "
+          f"({out['steps_per_s']:.0f} steps/s); evaluate with --controllers {args.base},residual:{args.out}")  # fmt: skip
     return 0
 
 
 def main(argv=None) -> int:
     """Entry point of the ``nao-balance`` console script."""
-    args = _parser().parse_args(argv)
-    if args.command in (None, "evaluate"):
-        if args.command is None:
-            args = _parser().parse_args(["evaluate"])
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        args = parser.parse_args(["evaluate"])
+    if args.command == "evaluate":
         return _evaluate(args)
     if args.command == "reproduce-thesis":
         return _reproduce(args)
+    if args.command == "train":
+        return _train(args)
+    if args.command == "video":
+        return _fail("video needs the PyBullet env NaoBalance-v0, which is not available yet in this version")
     return _fail(f"unknown command {args.command!r}")  # pragma: no cover - argparse rejects first
 
 

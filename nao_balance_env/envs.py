@@ -28,12 +28,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from .backends.lipm import LipmBatch, validate_actions
+from .backends.lipm import LipmBatch
 from .config import BalanceConfig
 from .episodes import EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push
+from .gait_state import validate_actions
 from .layout import ACTION_NAMES
 
-__all__ = ["NaoBalanceLIPMEnv", "sample_episode", "DISTURBANCES", "DEFAULT_REWARD_WEIGHTS", "as_episode"]
+__all__ = ["BalanceEnv", "NaoBalanceLIPMEnv", "sample_episode", "DISTURBANCES", "DEFAULT_REWARD_WEIGHTS", "as_episode", "action_bounds"]
 
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "alive": 1.0,
@@ -79,6 +80,20 @@ def sample_episode(kind: str, rng: np.random.Generator, config: BalanceConfig, *
     raise ValueError(f"unknown disturbance sampler {kind!r}; known: {list(DISTURBANCES)}")
 
 
+def action_bounds(config: BalanceConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Static bounds ``(low, high)`` (float32) of the action space shared by every backend.
+
+    ZMP rates within ``+-zmp_rate_limit`` (m/s), landings within the widest step limits (m),
+    remaining step time in ``[dt, step_duration_max]`` (s); the side-dependent limits (no
+    crossing) are enforced by clipping in the backend.
+    """
+    c = config
+    lat = c.foot_separation + c.step_limit_lateral
+    low = np.array([-c.zmp_rate_limit, -c.zmp_rate_limit, -c.step_limit_sagittal, -lat, c.dt], np.float32)
+    high = np.array([c.zmp_rate_limit, c.zmp_rate_limit, c.step_limit_sagittal, lat, c.step_duration_max], np.float32)
+    return low, high
+
+
 def as_episode(value) -> EpisodeSpec:
     """An :class:`EpisodeSpec` from a spec, its dict or its JSON text."""
     if isinstance(value, EpisodeSpec):
@@ -106,7 +121,78 @@ def _make_config(config: BalanceConfig | None, overrides: dict[str, Any]) -> Bal
     return config
 
 
-class NaoBalanceLIPMEnv(gym.Env):
+class BalanceEnv(gym.Env):
+    """Task layer shared by both backends (subclassed by the concrete envs).
+
+    Holds the validated :class:`BalanceConfig`, the spaces (:mod:`nao_balance_env.layout`),
+    the episode sampler, the reward terms and the ``reset``/``step`` input checks; a subclass
+    supplies the physics through :meth:`_reset_backend` and :meth:`_step_backend`.
+    """
+
+    metadata = {"render_modes": [], "render_fps": 100}
+    env_id = "NaoBalance"
+
+    def _setup(self, config, config_overrides, disturbance, disturbance_params, reward_weights, default_config=None):
+        if default_config and config is None:
+            config_overrides = {**default_config, **config_overrides}
+        self.config = _make_config(config, config_overrides)
+        if disturbance not in DISTURBANCES:
+            raise ValueError(f"unknown disturbance sampler {disturbance!r}; known: {list(DISTURBANCES)}")
+        self.disturbance = disturbance
+        self.disturbance_params = dict(disturbance_params or {})
+        weights = dict(DEFAULT_REWARD_WEIGHTS)
+        for key, value in (reward_weights or {}).items():
+            if key not in weights:
+                raise ValueError(f"unknown reward term {key!r}; known: {sorted(weights)}")
+            if not math.isfinite(float(value)):
+                raise ValueError(f"reward weight {key!r} must be finite, got {value!r}")
+            weights[key] = float(value)
+        self.reward_weights = weights
+        self.action_names = ACTION_NAMES
+        c = self.config
+        low, high = action_bounds(c)
+        self.action_space = gym.spaces.Box(low=low, high=high, dtype=np.float32)
+        self._half = min(c.polygon_x[1] - c.polygon_x[0], c.polygon_y[1] - c.polygon_y[0]) / 2.0
+        self.episode: EpisodeSpec | None = None
+
+    def _spec_for_reset(self, options) -> EpisodeSpec:
+        options = dict(options or {})
+        unknown = sorted(set(options) - {"episode"})
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {unknown}; known: ['episode']")
+        if "episode" in options:
+            return as_episode(options["episode"])
+        return sample_episode(self.disturbance, self.np_random, self.config, **self.disturbance_params)
+
+    def _check_action(self, action) -> np.ndarray:
+        if self.episode is None:
+            raise RuntimeError("call reset() before step()")
+        a = np.asarray(action, dtype=float)
+        if a.shape != (len(ACTION_NAMES),):
+            raise ValueError(f"action must have shape ({len(ACTION_NAMES)},) {ACTION_NAMES}, got {a.shape}")
+        return validate_actions(a[None, :], 1)
+
+    def _reward(self, terminated: bool, margin: float, u, landing, nominal, planned_duration: float):
+        """Reward and its terms (see module docstring)."""
+        c = self.config
+        w = self.reward_weights
+        terms = {
+            "alive": 0.0 if terminated else w["alive"],
+            "zmp_margin": w["zmp_margin"] * float(np.clip(margin / self._half, -1.0, 1.0)),
+            "effort": -w["effort"] * float(np.sum(np.square(u))),
+            "step_change": -w["step_change"] * float(np.linalg.norm(np.subtract(landing, nominal))) / c.step_limit_sagittal,
+            "timing_change": -w["timing_change"] * abs(planned_duration - c.step_duration) / c.step_duration,
+        }
+        return float(sum(terms.values())), terms
+
+    def episode_json(self) -> str:
+        """JSON of the current episode's spec."""
+        if self.episode is None:
+            raise RuntimeError("no episode yet: call reset()")
+        return json.dumps(self.episode.to_dict())
+
+
+class NaoBalanceLIPMEnv(BalanceEnv):
     """The thesis's point-mass walking robot (Sec. 5.1) at 10 ms per step.
 
     Args:
@@ -121,8 +207,6 @@ class NaoBalanceLIPMEnv(gym.Env):
             see :mod:`nao_balance_env.backends.lipm`.
     """
 
-    metadata = {"render_modes": [], "render_fps": 100}
-
     def __init__(
         self,
         config: BalanceConfig | None = None,
@@ -135,74 +219,30 @@ class NaoBalanceLIPMEnv(gym.Env):
     ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r} is not supported by NaoBalanceLIPM-v0 (use None)")
-        self.config = _make_config(config, config_overrides)
-        if disturbance not in DISTURBANCES:
-            raise ValueError(f"unknown disturbance sampler {disturbance!r}; known: {list(DISTURBANCES)}")
-        self.disturbance = disturbance
-        self.disturbance_params = dict(disturbance_params or {})
-        weights = dict(DEFAULT_REWARD_WEIGHTS)
-        for key, value in (reward_weights or {}).items():
-            if key not in weights:
-                raise ValueError(f"unknown reward term {key!r}; known: {sorted(weights)}")
-            if not math.isfinite(float(value)):
-                raise ValueError(f"reward weight {key!r} must be finite, got {value!r}")
-            weights[key] = float(value)
-        self.reward_weights = weights
+        self._setup(config, config_overrides, disturbance, disturbance_params, reward_weights)
         self.render_mode = None
         self.backend = LipmBatch(self.config, zmp_check=zmp_check)
         self.obs_names = self.backend.obs_names
-        self.action_names = ACTION_NAMES
-        c = self.config
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(self.obs_names),), np.float32)
-        lat = c.foot_separation + c.step_limit_lateral
-        self.action_space = gym.spaces.Box(
-            low=np.array([-c.zmp_rate_limit, -c.zmp_rate_limit, -c.step_limit_sagittal, -lat, c.dt], np.float32),
-            high=np.array([c.zmp_rate_limit, c.zmp_rate_limit, c.step_limit_sagittal, lat, c.step_duration_max],
-                          np.float32),  # fmt: skip
-            dtype=np.float32,
-        )
-        self._half = min(c.polygon_x[1] - c.polygon_x[0], c.polygon_y[1] - c.polygon_y[0]) / 2.0
-        self.episode: EpisodeSpec | None = None
 
-    # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         """Start an episode: ``options["episode"]`` if given, else one drawn from ``np_random``."""
         super().reset(seed=seed)
-        options = dict(options or {})
-        unknown = sorted(set(options) - {"episode"})
-        if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; known: ['episode']")
-        if "episode" in options:
-            spec = as_episode(options["episode"])
-        else:
-            spec = sample_episode(self.disturbance, self.np_random, self.config, **self.disturbance_params)
+        spec = self._spec_for_reset(options)
         self.episode = spec
         self.backend.reset([spec])
-        obs = self.backend.observe()[0]
-        return obs, {"episode": spec, "time": 0.0}
+        return self.backend.observe()[0], {"episode": spec, "time": 0.0}
 
     def step(self, action):
         """Apply one action ``(zmp_rate_x, zmp_rate_y, landing_x, landing_y, step_remaining)``."""
-        if self.episode is None:
-            raise RuntimeError("call reset() before step()")
-        a = np.asarray(action, dtype=float)
-        if a.shape != (len(ACTION_NAMES),):
-            raise ValueError(f"action must have shape ({len(ACTION_NAMES)},) {ACTION_NAMES}, got {a.shape}")
-        a = validate_actions(a[None, :], 1)
+        a = self._check_action(action)
         elapsed = int(self.backend.elapsed[0])
         nominal = self.backend.nominal_landing()[0]
         res = self.backend.step(a)
         c = self.config
         terminated = not bool(res.inside[0])
-        w = self.reward_weights
         planned = (elapsed + int(res.remaining_cycles[0])) * c.dt
-        terms = {
-            "alive": 0.0 if terminated else w["alive"],
-            "zmp_margin": w["zmp_margin"] * float(np.clip(res.margin[0] / self._half, -1.0, 1.0)),
-            "effort": -w["effort"] * float(np.sum(res.u[0] ** 2)),
-            "step_change": -w["step_change"] * float(np.linalg.norm(res.landing[0] - nominal)) / c.step_limit_sagittal,
-            "timing_change": -w["timing_change"] * abs(planned - c.step_duration) / c.step_duration,
-        }
+        reward, terms = self._reward(terminated, float(res.margin[0]), res.u[0], res.landing[0], nominal, planned)
         obs = self.backend.observe()[0]
         info = {
             "time": self.backend.time,
@@ -222,11 +262,4 @@ class NaoBalanceLIPMEnv(gym.Env):
             "state_error": res.state_error[0].copy(),
             "fall_reason": "zmp_outside_support_polygon" if terminated else None,
         }
-        return obs, float(sum(terms.values())), terminated, False, info
-
-    # ------------------------------------------------------------------ extras
-    def episode_json(self) -> str:
-        """JSON of the current episode's spec."""
-        if self.episode is None:
-            raise RuntimeError("no episode yet: call reset()")
-        return json.dumps(self.episode.to_dict())
+        return obs, reward, terminated, False, info

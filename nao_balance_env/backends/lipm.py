@@ -36,29 +36,13 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..config import LEFT, BalanceConfig
+from ..config import BalanceConfig
 from ..episodes import EpisodeSpec
-from ..gait import following_offsets, future_reference, landing_limits, nominal_landing, polygon_margin
-from ..layout import ACTION_NAMES, ObsIndex, observation_names
+from ..gait import following_offsets, future_reference, nominal_landing, polygon_margin
+from ..gait_state import GaitTracker
 from ..lipm import preview_control, step_state
 
-__all__ = ["LipmBatch", "LipmStep", "periodic_initial_state", "validate_actions"]
-
-
-def validate_actions(actions, n: int) -> np.ndarray:
-    """Actions as a float64 ``(n, 5)`` array; raises ``ValueError`` naming a bad entry."""
-    a = np.asarray(actions, dtype=float)
-    if a.ndim == 1 and n == 1:
-        a = a[None, :]
-    if a.shape != (n, len(ACTION_NAMES)):
-        raise ValueError(f"actions must have shape ({n}, {len(ACTION_NAMES)}) {ACTION_NAMES}, got {a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        env_i, col = np.argwhere(bad)[0]
-        raise ValueError(
-            f"action entry {ACTION_NAMES[col]!r} of env {env_i} is {a[env_i, col]!r}: actions must be finite"
-        )
-    return a
+__all__ = ["LipmBatch", "LipmStep", "periodic_initial_state"]
 
 
 @lru_cache(maxsize=16)
@@ -134,6 +118,10 @@ class LipmBatch:
     Args:
         config: the static configuration.
         zmp_check: ``"controlled"`` (default) or ``"disturbed"``, see the module docstring.
+
+    The step bookkeeping (support foot, timing, landing, clipping, observation) is a
+    :class:`~nao_balance_env.gait_state.GaitTracker`, ``self.gait``; its arrays are exposed
+    here as ``side``, ``foot``, ``elapsed``, ``remaining``, ``landing``, ``step_index``.
     """
 
     def __init__(self, config: BalanceConfig, zmp_check: str = "controlled") -> None:
@@ -142,20 +130,17 @@ class LipmBatch:
         self.zmp_check = zmp_check
         self.config = config
         self.gains = config.gains()
-        self.obs_names = observation_names(config.n_following)
-        self.index = ObsIndex(self.obs_names)
-        c = config
-        self._nominal = {s: nominal_landing(c, s) for s in (LEFT, -LEFT)}
-        self._following = {s: following_offsets(c, s) for s in (LEFT, -LEFT)}
-        self._limits = {s: np.array(landing_limits(c, s)) for s in (LEFT, -LEFT)}  # (2 planes, lo/hi)
+        self.gait = GaitTracker(config)
+        self.obs_names = self.gait.obs_names
+        self.index = self.gait.index
         self.n = 0
 
-    # ------------------------------------------------------------------ helpers
-    def _by_side(self, table: dict, side: np.ndarray) -> np.ndarray:
-        left = table[LEFT]
-        right = table[-LEFT]
-        mask = (side == LEFT).reshape((-1,) + (1,) * left.ndim)
-        return np.where(mask, left, right)
+    side = property(lambda self: self.gait.side, doc="(n,) support side (+1 left, -1 right).")
+    foot = property(lambda self: self.gait.foot, doc="(n, 2) support-foot centre, world (m).")
+    elapsed = property(lambda self: self.gait.elapsed, doc="(n,) cycles since the step began.")
+    remaining = property(lambda self: self.gait.remaining, doc="(n,) planned remaining cycles.")
+    landing = property(lambda self: self.gait.landing, doc="(n, 2) planned landing (m, support frame).")
+    step_index = property(lambda self: self.gait.step_index, doc="(n,) steps completed.")
 
     # ------------------------------------------------------------------ API
     def reset(self, specs: Sequence[EpisodeSpec]) -> None:
@@ -174,15 +159,8 @@ class LipmBatch:
         self._horizon = horizon
         self._errors = np.stack([s.state_error_schedule(max(horizon, 1)) for s in specs])
         self._forces = np.stack([s.force_schedule(c.dt, max(horizon, 1)) for s in specs])
-        side0 = c.initial_side
-        self.side = np.full(n, side0, dtype=np.int64)
-        self.foot = np.zeros((n, 2))
+        self.gait.reset(n)
         self.x = np.broadcast_to(periodic_initial_state(c), (n, 2, 3)).copy()
-        self.elapsed = np.zeros(n, dtype=np.int64)
-        self.remaining = np.full(n, c.step_cycles, dtype=np.int64)
-        self.landing = self._by_side(self._nominal, self.side).copy()
-        self.p_cmd = self.foot.copy()
-        self.step_index = np.zeros(n, dtype=np.int64)
         self.cycle = 0
         if horizon > 0:
             self.x += self._errors[:, 0]
@@ -194,95 +172,50 @@ class LipmBatch:
 
     def remaining_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Allowed remaining cycles ``(lo, hi)`` of the current step, per episode."""
-        c = self.config
-        lo = np.maximum(1, c.step_cycles_min - self.elapsed)
-        hi = np.maximum(lo, c.step_cycles_max - self.elapsed)
-        return lo, hi
+        return self.gait.remaining_bounds()
+
+    def nominal_landing(self) -> np.ndarray:
+        """(n, 2) nominal landing of the current step, support-foot frame (m)."""
+        return self.gait.nominal_landing()
 
     def observe(self) -> np.ndarray:
         """Observations ``(n, obs_dim)`` float32 in the layout of :mod:`nao_balance_env.layout`."""
-        c = self.config
-        ix = self.index
-        n = self.n
-        obs = np.empty((n, ix.dim))
-        f = self.foot
-        obs[:, ix.com] = self.x[:, :, 0] - f
-        obs[:, ix.com_vel] = self.x[:, :, 1]
-        obs[:, ix.zmp] = self.x[:, :, 2] - f
-        obs[:, ix.zmp_ref] = self.p_cmd - f
-        obs[:, ix.support_side] = self.side
-        obs[:, ix.step_elapsed] = self.elapsed * c.dt
-        obs[:, ix.step_remaining] = self.remaining * c.dt
-        obs[:, ix.landing] = self.landing
-        obs[:, ix.landing_nominal] = self._by_side(self._nominal, self.side)
-        obs[:, ix.step_duration_nominal] = c.step_duration
-        obs[:, ix.following] = np.swapaxes(self._by_side(self._following, self.side), 1, 2)
-        lim = self._by_side(self._limits, self.side)
-        obs[:, ix.landing_min] = lim[:, :, 0]
-        obs[:, ix.landing_max] = lim[:, :, 1]
-        lo, hi = self.remaining_bounds()
-        obs[:, ix.step_remaining_min] = lo * c.dt
-        obs[:, ix.step_remaining_max] = hi * c.dt
-        obs[:, ix.polygon_min] = (c.polygon_x[0], c.polygon_y[0])
-        obs[:, ix.polygon_max] = (c.polygon_x[1], c.polygon_y[1])
-        return obs.astype(np.float32)
+        return self.gait.observe(self.x)
 
     def step(self, actions) -> LipmStep:
         """Apply one action per episode and advance one cycle."""
         c = self.config
-        a = validate_actions(actions, self.n)
-        u_req = a[:, 0:2]
-        u = np.clip(u_req, -c.zmp_rate_limit, c.zmp_rate_limit)
-        lim = self._by_side(self._limits, self.side)
-        land_req = a[:, 2:4]
-        landing = np.clip(land_req, lim[:, :, 0], lim[:, :, 1])
-        r_req = np.rint(a[:, 4] / c.dt).astype(np.int64)
-        lo, hi = self.remaining_bounds()
-        remaining = np.clip(r_req, lo, hi)
+        act = self.gait.clip(actions)
         k = self.cycle
         force = self._forces[:, k] if k < self._horizon else np.zeros((self.n, 2))
-        x = step_state(self.gains, self.x, u, force / c.mass)
-        self.p_cmd = x[:, :, 2].copy()
+        x = step_state(self.gains, self.x, act.u, force / c.mass)
+        p_cmd = x[:, :, 2].copy()
         k += 1
         err = self._errors[:, k] if k < self._horizon else np.zeros((self.n, 2, 3))
-        produced = x[:, :, 2] - self.foot
+        foot = self.gait.foot.copy()
+        produced = p_cmd - foot
         x = x + err
         self.x = x
         self.cycle = k
-        zmp = produced if self.zmp_check == "controlled" else x[:, :, 2] - self.foot
+        zmp = produced if self.zmp_check == "controlled" else x[:, :, 2] - foot
         margin = polygon_margin(zmp, c.polygon_x, c.polygon_y)
-        self.landing = landing.copy()
-        self.remaining = remaining - 1
-        self.elapsed = self.elapsed + 1
-        td = self.remaining == 0
-        if td.any():
-            self.foot[td] += landing[td]
-            self.side[td] = -self.side[td]
-            self.step_index[td] += 1
-            self.remaining[td] = c.step_cycles
-            self.elapsed[td] = 0
-            self.landing[td] = self._by_side(self._nominal, self.side[td])
-            self.p_cmd[td] = self.foot[td]
+        td = self.gait.advance(act, p_cmd)
         return LipmStep(
             zmp=zmp,
             inside=margin >= 0.0,
             margin=margin,
-            u=u,
-            landing=landing,
-            remaining_cycles=remaining,
-            landing_clipped=np.any(landing != land_req, axis=1),
-            remaining_clipped=remaining != r_req,
-            u_clipped=np.any(u != u_req, axis=1),
+            u=act.u,
+            landing=act.landing,
+            remaining_cycles=act.remaining,
+            landing_clipped=act.landing_clipped,
+            remaining_clipped=act.remaining_clipped,
+            u_clipped=act.u_clipped,
             touchdown=td,
             push_force=force,
             state_error=err,
         )
 
     # ------------------------------------------------------------------ named quantities
-    def nominal_landing(self) -> np.ndarray:
-        """(n, 2) nominal landing of the current step, support-foot frame (m)."""
-        return self._by_side(self._nominal, self.side)
-
     @property
     def com_world(self) -> np.ndarray:
         """(n, 2) CoM position in the world frame (m)."""

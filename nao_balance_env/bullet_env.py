@@ -1,0 +1,253 @@
+"""``NaoBalance-v0``: the Gymnasium env on the PyBullet multibody Nao (first version).
+
+Same action space, observation layout and :class:`~nao_balance_env.config.BalanceConfig` as
+``NaoBalanceLIPM-v0`` (the step bookkeeping and the observation are the same
+:class:`~nao_balance_env.gait_state.GaitTracker` code), so every planner and every residual
+policy runs on both unchanged. The physics is :class:`~nao_balance_env.backends.bullet.engine.NaoBulletBackend`:
+each env step is one 10 ms control cycle of its walking engine.
+
+* Observation: the engine's estimated LIPM state (CoM, CoM velocity, ZMP per plane) in the
+  support-foot frame, then the common gait entries; ``proprioception=True`` appends the measured
+  centre of pressure (m, support frame; the estimate when no foot touches), torso roll and pitch
+  (rad), contact flags of the left and right foot, and the 12 leg joint angles (rad).
+* Termination: a fall (torso below ``fall_height`` or tilted more than ``fall_tilt``); ``info``
+  reports the fall reason, the measured ZMP margin, and the push applied this cycle.
+* Disturbances: the :class:`~nao_balance_env.episodes.EpisodeSpec` pushes, applied to the torso
+  from the cycle in which they start, re-applied at every physics substep. State errors of the
+  point-mass protocols do not apply to a multibody robot and are rejected.
+* Rendering: ``render_mode="rgb_array"`` gives ``(H, W, 3)`` uint8 frames from PyBullet's
+  TinyRenderer (no display needed), a camera following the torso.
+* Reset is a full ``resetSimulation`` and reload, so replays are exact. The robot starts at a
+  step boundary on the nominal gait's periodic LIPM orbit (right foot supporting at y = -0.05 m).
+
+Defaults: ``lateral_convention="physical"`` (the Nao's feet 0.10 m apart), the rest as the
+thesis's robot. ``bullet`` takes :class:`~nao_balance_env.backends.bullet.engine.BulletConfig`
+fields; its ``dt``, ``com_height`` and ``gravity`` must equal the BalanceConfig's.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+
+import gymnasium as gym
+import numpy as np
+
+from .backends.bullet.engine import BulletConfig, NaoBulletBackend
+from .backends.lipm import periodic_initial_state
+from .config import LEFT, BalanceConfig
+from .envs import BalanceEnv
+from .gait import polygon_margin
+from .gait_state import GaitTracker
+
+__all__ = ["NaoBalanceEnv", "PROPRIOCEPTION_NAMES"]
+
+PROPRIOCEPTION_NAMES = (
+    ("cop_x", "cop_y", "torso_roll", "torso_pitch", "contact_left", "contact_right")
+    + tuple(f"q_{s}_{j}" for s in ("l", "r") for j in ("hip_yaw_pitch", "hip_roll", "hip_pitch", "knee", "ankle_pitch", "ankle_roll"))
+)  # fmt: skip
+"""Names of the optional proprioception entries appended after the common layout."""
+
+
+def _bullet_config(bullet, config: BalanceConfig) -> BulletConfig:
+    if isinstance(bullet, BulletConfig):
+        bc = bullet
+    else:
+        known = {f.name for f in fields(BulletConfig)}
+        given = dict(bullet or {})
+        unknown = sorted(set(given) - known)
+        if unknown:
+            raise TypeError(f"unknown BulletConfig field(s) {unknown}; known: {sorted(known)}")
+        given.setdefault("dt", config.dt)
+        given.setdefault("com_height", config.com_height)
+        given.setdefault("gravity", config.gravity)
+        bc = BulletConfig(**given)
+    for name in ("dt", "com_height", "gravity"):
+        if abs(getattr(bc, name) - getattr(config, name)) > 1e-12:
+            raise ValueError(
+                f"inconsistent configs: BulletConfig.{name} = {getattr(bc, name)!r} but "
+                f"BalanceConfig.{name} = {getattr(config, name)!r}"
+            )
+    return bc
+
+
+def _tilt(quat) -> tuple[float, float]:
+    x, y, z, w = quat
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    return roll, pitch
+
+
+class NaoBalanceEnv(BalanceEnv):
+    """The PyBullet Nao walking with the nominal gait, balanced by the action (see module doc).
+
+    Args:
+        config: :class:`BalanceConfig` (default: physical lateral convention); its fields may be
+            given as keyword arguments.
+        bullet: :class:`BulletConfig` or a dict of its fields.
+        disturbance, disturbance_params, reward_weights: as for ``NaoBalanceLIPM-v0``.
+        proprioception: append :data:`PROPRIOCEPTION_NAMES` to the observation.
+        render_mode: ``None`` or ``"rgb_array"``.
+        render_size: ``(width, height)`` of rendered frames (pixels).
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+
+    def __init__(
+        self,
+        config: BalanceConfig | None = None,
+        bullet: BulletConfig | dict | None = None,
+        disturbance: str = "none",
+        disturbance_params: dict | None = None,
+        reward_weights: dict[str, float] | None = None,
+        proprioception: bool = False,
+        render_mode: str | None = None,
+        render_size: tuple[int, int] = (320, 240),
+        **config_overrides,
+    ) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported by NaoBalance-v0: use None or 'rgb_array' "
+                "('human' needs a display and is not available in this version)"
+            )
+        self._setup(config, config_overrides, disturbance, disturbance_params, reward_weights,
+                    default_config={"lateral_convention": "physical"})  # fmt: skip
+        self.bullet_config = _bullet_config(bullet, self.config)
+        self.render_mode = render_mode
+        self.render_size = (int(render_size[0]), int(render_size[1]))
+        self.proprioception = bool(proprioception)
+        self.gait = GaitTracker(self.config)
+        self.obs_names = self.gait.obs_names + (PROPRIOCEPTION_NAMES if self.proprioception else ())
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(self.obs_names),), np.float32)
+        self.backend: NaoBulletBackend | None = None
+        self._pushes = []
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Full reset of the simulation; the episode as in ``NaoBalanceLIPM-v0``."""
+        super().reset(seed=seed)
+        spec = self._spec_for_reset(options)
+        if spec.state_errors or spec.gaussian_errors:
+            raise ValueError(
+                "NaoBalance-v0 takes pushes only: state errors of the point-mass protocols "
+                f"({len(spec.state_errors)} state_errors, {len(spec.gaussian_errors)} gaussian_errors) do not apply"
+            )
+        self.episode = spec
+        c = self.config
+        if self.backend is None:
+            self.backend = NaoBulletBackend(self.bullet_config)
+        side = c.initial_side
+        support = np.array([0.0, -0.05 if side != LEFT else 0.05])
+        x0 = periodic_initial_state(c).copy()
+        x0[:, 0] += support
+        x0[:, 2] += support
+        from .gait import nominal_landing
+
+        previous = support - nominal_landing(c, -side)
+        self.backend.reset(support_side=side, lipm_state=x0, support_foot=tuple(support), swing_foot=tuple(previous))
+        self.gait.reset(1, foot=support[None, :])
+        self._pushes = sorted(spec.pushes, key=lambda p: p.start)
+        self._cycle = 0
+        return self._observe(), {"episode": spec, "time": 0.0}
+
+    def step(self, action):
+        """One 10 ms control cycle of the walking engine."""
+        a = self._check_action(action)
+        gait = self.gait
+        c = self.config
+        elapsed = int(gait.elapsed[0])
+        nominal = gait.nominal_landing()[0]
+        act = gait.clip(a)
+        pushed = self._start_pushes()
+        be = self.backend
+        be.step(np.concatenate([act.u[0], act.landing[0], [act.remaining[0] * c.dt]]))
+        self._cycle += 1
+        td = bool(act.remaining[0] == 1)
+        foot = gait.foot[0].copy()  # the sample just produced belongs to this step's support foot
+        landed = be.support_foot_position[None, :2] if td else None
+        gait.advance(act, be.desired_state[None, :, 2], landed_world=landed)
+        cop = be.zmp
+        margin = float(polygon_margin(cop - foot, c.polygon_x, c.polygon_y)) if cop is not None else float("nan")
+        terminated = bool(be.fallen)
+        planned = (elapsed + int(act.remaining[0])) * c.dt
+        reward, terms = self._reward(terminated, 0.0 if math.isnan(margin) else margin, act.u[0], act.landing[0],
+                                     nominal, planned)  # fmt: skip
+        info = {
+            "time": self._cycle * c.dt,
+            "zmp": None if cop is None else (cop - foot),
+            "zmp_margin": margin,
+            "reward_terms": terms,
+            "zmp_rate_applied": act.u[0].copy(),
+            "landing_applied": act.landing[0].copy(),
+            "step_remaining_applied": float(act.remaining[0] * c.dt),
+            "action_clipped": {
+                "zmp_rate": bool(act.u_clipped[0]),
+                "landing": bool(act.landing_clipped[0]),
+                "step_remaining": bool(act.remaining_clipped[0]),
+            },
+            "touchdown": td,
+            "push_started": pushed,
+            "fall_reason": self._fall_reason() if terminated else None,
+        }
+        return self._observe(), reward, terminated, False, info
+
+    def render(self):
+        """An ``(H, W, 3)`` uint8 frame (``render_mode="rgb_array"``), camera on the torso."""
+        if self.render_mode != "rgb_array":
+            return None
+        import pybullet as p
+
+        be = self.backend
+        w, h = self.render_size
+        target = list(be.torso_pose[0])
+        target[2] = 0.25
+        view = p.computeViewMatrixFromYawPitchRoll(target, 0.9, 45.0, -15.0, 0.0, 2, physicsClientId=be.client)
+        proj = p.computeProjectionMatrixFOV(50.0, w / h, 0.05, 10.0, physicsClientId=be.client)
+        img = p.getCameraImage(w, h, view, proj, renderer=p.ER_TINY_RENDERER, physicsClientId=be.client)
+        rgba = np.reshape(np.asarray(img[2], dtype=np.uint8), (h, w, 4))
+        return np.ascontiguousarray(rgba[:, :, :3])
+
+    def close(self):
+        """Disconnect the PyBullet client."""
+        if self.backend is not None:
+            self.backend.close()
+            self.backend = None
+
+    # ------------------------------------------------------------------ helpers
+    def _start_pushes(self) -> list:
+        """Start the spec's pushes whose onset falls in this cycle; returns what was applied."""
+        c = self.config
+        t0, t1 = self._cycle * c.dt, (self._cycle + 1) * c.dt
+        started = []
+        while self._pushes and self._pushes[0].start < t1 - 1e-12:
+            push = self._pushes.pop(0)
+            if push.start < t0 - 1e-12:
+                continue  # pragma: no cover - pushes are consumed in order
+            torso_z = float(self.backend.torso_pose[0][2])
+            height = (c.com_height if push.height is None else push.height) - torso_z
+            self.backend.push((push.force[0], push.force[1], 0.0), push.duration, height)
+            started.append({"start": push.start, "force": push.force, "duration": push.duration,
+                            "height": c.com_height if push.height is None else push.height})  # fmt: skip
+        return started
+
+    def _fall_reason(self) -> str:
+        be = self.backend
+        pos, quat = be.torso_pose
+        roll, pitch = _tilt(quat)
+        if pos[2] < self.bullet_config.fall_height:
+            return "torso_too_low"
+        return "torso_too_tilted" if max(abs(roll), abs(pitch)) > 0 else "fall"
+
+    def _observe(self) -> np.ndarray:
+        be = self.backend
+        obs = self.gait.observe(be.lipm_state[None])[0]
+        if not self.proprioception:
+            return obs
+        foot = self.gait.foot[0]
+        cop = be.zmp
+        cop = (be.lipm_state[:, 2] if cop is None else cop) - foot
+        roll, pitch = _tilt(be.torso_pose[1])
+        contact = be.contact_forces
+        extra = np.concatenate([cop, [roll, pitch, float(contact.get(LEFT, 0.0) > 1.0),
+                                      float(contact.get(-LEFT, 0.0) > 1.0)], be.leg_joint_angles()])  # fmt: skip
+        return np.concatenate([obs, extra.astype(np.float32)])

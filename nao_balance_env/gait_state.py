@@ -1,0 +1,182 @@
+"""Step bookkeeping shared by every backend: support foot, step timing, planned landing.
+
+:class:`GaitTracker` holds, for ``n`` episodes, what the task layer needs to know about the
+current step — support side and foot position (world, m), elapsed and remaining cycles, planned
+landing, the reference ZMP commanded for this cycle — and applies the gait rules to an action:
+landing clipped to the side's step limits (including no crossing), remaining time clipped to
+the allowed step durations, ZMP rate saturated. It also assembles the common observation
+(:mod:`nao_balance_env.layout`) from a LIPM state. The point-mass backend and the PyBullet env
+both use it, so the rules and the observation are the same code in both.
+
+Timing: with ``r`` remaining cycles at cycle ``k`` the samples ``k+1 .. k+r`` belong to the
+current step; :meth:`GaitTracker.advance` counts a cycle and, where the step ends, switches the
+support foot to the landing (the nominal target, or the measured landing a multibody backend
+reports) and resets the commanded reference ZMP to the new foot's centre.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import LEFT, BalanceConfig
+from .gait import following_offsets, landing_limits, nominal_landing
+from .layout import ACTION_NAMES, ObsIndex, observation_names
+
+__all__ = ["GaitTracker", "ClippedAction", "validate_actions"]
+
+
+def validate_actions(actions, n: int) -> np.ndarray:
+    """Actions as a float64 ``(n, 5)`` array; raises ``ValueError`` naming a bad entry."""
+    a = np.asarray(actions, dtype=float)
+    if a.ndim == 1 and n == 1:
+        a = a[None, :]
+    if a.shape != (n, len(ACTION_NAMES)):
+        raise ValueError(f"actions must have shape ({n}, {len(ACTION_NAMES)}) {ACTION_NAMES}, got {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        env_i, col = np.argwhere(bad)[0]
+        raise ValueError(
+            f"action entry {ACTION_NAMES[col]!r} of env {env_i} is {a[env_i, col]!r}: actions must be finite"
+        )
+    return a
+
+
+@dataclass
+class ClippedAction:
+    """An action after the gait rules (arrays over episodes).
+
+    Attributes:
+        u: (n, 2) ZMP rate (m/s) after saturation.
+        landing: (n, 2) landing (m, support frame) after the step limits.
+        remaining: (n,) remaining cycles after the duration limits.
+        u_clipped, landing_clipped, remaining_clipped: (n,) whether each part was clipped.
+    """
+
+    u: np.ndarray
+    landing: np.ndarray
+    remaining: np.ndarray
+    u_clipped: np.ndarray
+    landing_clipped: np.ndarray
+    remaining_clipped: np.ndarray
+
+
+class GaitTracker:
+    """Support foot, step timing and planned landing of ``n`` episodes (see module docstring)."""
+
+    def __init__(self, config: BalanceConfig) -> None:
+        self.config = config
+        self.obs_names = observation_names(config.n_following)
+        self.index = ObsIndex(self.obs_names)
+        c = config
+        self._nominal = {s: nominal_landing(c, s) for s in (LEFT, -LEFT)}
+        self._following = {s: following_offsets(c, s) for s in (LEFT, -LEFT)}
+        self._limits = {s: np.array(landing_limits(c, s)) for s in (LEFT, -LEFT)}  # (plane, lo/hi)
+        self.n = 0
+
+    def by_side(self, table: dict, side: np.ndarray) -> np.ndarray:
+        """Per-episode rows of a ``{LEFT: a, RIGHT: b}`` table."""
+        left = table[LEFT]
+        mask = (side == LEFT).reshape((-1,) + (1,) * left.ndim)
+        return np.where(mask, left, table[-LEFT])
+
+    def reset(self, n: int, foot=None) -> None:
+        """Start ``n`` episodes at a step boundary, support foot at ``foot`` (n, 2) (default 0)."""
+        c = self.config
+        self.n = n
+        self.side = np.full(n, c.initial_side, dtype=np.int64)
+        self.foot = np.zeros((n, 2)) if foot is None else np.array(foot, dtype=float).reshape(n, 2)
+        self.elapsed = np.zeros(n, dtype=np.int64)
+        self.remaining = np.full(n, c.step_cycles, dtype=np.int64)
+        self.landing = self.nominal_landing()
+        self.p_cmd = self.foot.copy()
+        self.step_index = np.zeros(n, dtype=np.int64)
+
+    def nominal_landing(self) -> np.ndarray:
+        """(n, 2) nominal landing of the current step, support-foot frame (m)."""
+        return self.by_side(self._nominal, self.side).copy()
+
+    def landing_bounds(self) -> np.ndarray:
+        """(n, 2 planes, 2) landing limits ``[lo, hi]`` of the current step (m)."""
+        return self.by_side(self._limits, self.side)
+
+    def remaining_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Allowed remaining cycles ``(lo, hi)`` of the current step, per episode."""
+        c = self.config
+        lo = np.maximum(1, c.step_cycles_min - self.elapsed)
+        hi = np.maximum(lo, c.step_cycles_max - self.elapsed)
+        return lo, hi
+
+    def clip(self, actions) -> ClippedAction:
+        """Apply the gait rules to validated actions ``(n, 5)`` (no state change)."""
+        c = self.config
+        a = validate_actions(actions, self.n)
+        u = np.clip(a[:, 0:2], -c.zmp_rate_limit, c.zmp_rate_limit)
+        lim = self.landing_bounds()
+        landing = np.clip(a[:, 2:4], lim[:, :, 0], lim[:, :, 1])
+        r_req = np.rint(a[:, 4] / c.dt).astype(np.int64)
+        lo, hi = self.remaining_bounds()
+        remaining = np.clip(r_req, lo, hi)
+        return ClippedAction(
+            u=u,
+            landing=landing,
+            remaining=remaining,
+            u_clipped=np.any(u != a[:, 0:2], axis=1),
+            landing_clipped=np.any(landing != a[:, 2:4], axis=1),
+            remaining_clipped=remaining != r_req,
+        )
+
+    def advance(self, act: ClippedAction, p_cmd_world: np.ndarray, landed_world=None) -> np.ndarray:
+        """Count one cycle of ``act``; returns the touchdown mask (n,).
+
+        Args:
+            p_cmd_world: (n, 2) ZMP the action commanded for the new cycle (world, m).
+            landed_world: (n, 2) measured landing positions (world, m) of a multibody backend,
+                or ``None`` to land exactly on the planned landing.
+        """
+        c = self.config
+        self.landing = act.landing.copy()
+        self.remaining = act.remaining - 1
+        self.elapsed = self.elapsed + 1
+        self.p_cmd = np.array(p_cmd_world, dtype=float)
+        td = self.remaining == 0
+        if td.any():
+            if landed_world is None:
+                self.foot[td] += act.landing[td]
+            else:
+                self.foot[td] = np.asarray(landed_world, dtype=float)[td]
+            self.side[td] = -self.side[td]
+            self.step_index[td] += 1
+            self.remaining[td] = c.step_cycles
+            self.elapsed[td] = 0
+            self.landing[td] = self.by_side(self._nominal, self.side[td])
+            self.p_cmd[td] = self.foot[td]
+        return td
+
+    def observe(self, x_world: np.ndarray) -> np.ndarray:
+        """Common observations ``(n, obs_dim)`` float32 from LIPM states ``(n, 2, 3)`` (world)."""
+        c = self.config
+        ix = self.index
+        obs = np.empty((self.n, ix.dim))
+        f = self.foot
+        obs[:, ix.com] = x_world[:, :, 0] - f
+        obs[:, ix.com_vel] = x_world[:, :, 1]
+        obs[:, ix.zmp] = x_world[:, :, 2] - f
+        obs[:, ix.zmp_ref] = self.p_cmd - f
+        obs[:, ix.support_side] = self.side
+        obs[:, ix.step_elapsed] = self.elapsed * c.dt
+        obs[:, ix.step_remaining] = self.remaining * c.dt
+        obs[:, ix.landing] = self.landing
+        obs[:, ix.landing_nominal] = self.by_side(self._nominal, self.side)
+        obs[:, ix.step_duration_nominal] = c.step_duration
+        obs[:, ix.following] = np.swapaxes(self.by_side(self._following, self.side), 1, 2)
+        lim = self.landing_bounds()
+        obs[:, ix.landing_min] = lim[:, :, 0]
+        obs[:, ix.landing_max] = lim[:, :, 1]
+        lo, hi = self.remaining_bounds()
+        obs[:, ix.step_remaining_min] = lo * c.dt
+        obs[:, ix.step_remaining_max] = hi * c.dt
+        obs[:, ix.polygon_min] = (c.polygon_x[0], c.polygon_y[0])
+        obs[:, ix.polygon_max] = (c.polygon_x[1], c.polygon_y[1])
+        return obs.astype(np.float32)

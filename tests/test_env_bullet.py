@@ -1,0 +1,146 @@
+"""NaoBalance-v0 (issue 6, first version): checkers, determinism, pushes, impulse, rendering."""
+
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+import pytest
+
+import controllers
+import nao_balance_env  # noqa: F401
+from nao_balance_env import EpisodeSpec, Push, StateError
+from nao_balance_env.bullet_env import NaoBalanceEnv
+
+JUSTIFIED = ("symmetric and normalized", "observation space minimum value is -infinity",
+             "observation space maximum value is infinity")  # fmt: skip
+
+
+def _run(env, ctl, n, **reset):
+    obs, _ = env.reset(**reset)
+    out, infos = [obs], []
+    for _ in range(n):
+        obs, _, term, trunc, info = env.step(ctl.predict(obs)[0])
+        out.append(obs)
+        infos.append(info)
+        if term or trunc:
+            break
+    return np.array(out), infos
+
+
+def test_checkers_pass_and_contract_matches_lipm():
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    env = gym.make("NaoBalance-v0")
+    lipm = gym.make("NaoBalanceLIPM-v0", lateral_convention="physical")
+    assert env.unwrapped.obs_names == lipm.unwrapped.obs_names
+    assert env.action_space == lipm.action_space and env.unwrapped.config == lipm.unwrapped.config
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped, skip_render_check=True)
+        sb3_check_env(env.unwrapped)
+    unexpected = [str(w.message) for w in caught if not any(j in str(w.message) for j in JUSTIFIED)]
+    assert not unexpected, unexpected
+    env.close()
+
+
+def test_nominal_walks_and_planners_run():
+    env = gym.make("NaoBalance-v0", max_episode_steps=300)
+    for name in ("nominal", "thesis"):
+        obs, infos = _run(env, controllers.make(name, env), 300)
+        assert len(infos) == 300 and not any(i["fall_reason"] for i in infos)
+        assert sum(i["touchdown"] for i in infos) == 12
+        assert obs[-1, 0:2].max() < 0.1  # the CoM stays near the support foot
+    env.close()
+
+
+def test_same_seed_bit_identical_across_processes():
+    code = (
+        "import gymnasium as gym, hashlib, nao_balance_env, controllers\n"
+        "env = gym.make('NaoBalance-v0', disturbance='random-push', disturbance_params={'push_start': (0.2, 0.4)})\n"
+        "ctl = controllers.make('urata', env)\n"
+        "obs, _ = env.reset(seed=11); h = hashlib.sha256(obs.tobytes())\n"
+        "for _ in range(80):\n"
+        "    obs, *_ = env.step(ctl.predict(obs)[0]); h.update(obs.tobytes())\n"
+        "print(h.hexdigest())\n"
+    )
+    runs = [subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()[-1]
+            for _ in range(2)]  # fmt: skip
+    assert runs[0] == runs[1] and len(runs[0]) == 64
+
+
+def test_same_spec_same_pushes_whatever_the_controller():
+    env = gym.make("NaoBalance-v0")
+    spec = EpisodeSpec(pushes=(Push(0.3, 0.1, (15.0, -5.0), height=0.3), Push(0.6, 0.05, (0.0, 10.0))))
+    applied = []
+    for name in ("nominal", "thesis"):
+        _, infos = _run(env, controllers.make(name, env), 80, options={"episode": spec})
+        applied.append([(k, i["push_started"]) for k, i in enumerate(infos) if i["push_started"]])
+    assert applied[0] == applied[1] and len(applied[0]) == 2
+    assert [k for k, _ in applied[0]] == [30, 60]  # a push starts with the cycle that contains its onset
+    env.close()
+
+
+def _momentum(be):
+    n = p.getNumJoints(be.robot, physicsClientId=be.client)
+    total = np.zeros(3)
+    mass, _ = p.getDynamicsInfo(be.robot, -1, physicsClientId=be.client)[:2]
+    total += mass * np.array(p.getBaseVelocity(be.robot, physicsClientId=be.client)[0])
+    states = p.getLinkStates(be.robot, list(range(n)), computeLinkVelocity=1, physicsClientId=be.client)
+    for j, st in enumerate(states):
+        m = p.getDynamicsInfo(be.robot, j, physicsClientId=be.client)[0]
+        total += m * np.array(st[6])
+    return total
+
+
+def test_delivered_impulse_within_one_percent():
+    """Momentum change of the free-floating robot (no gravity, no ground) equals F x T."""
+    env = gym.make("NaoBalance-v0")
+    env.reset(seed=0)
+    be = env.unwrapped.backend
+    p.setGravity(0, 0, 0, physicsClientId=be.client)
+    p.removeBody(be.ground, physicsClientId=be.client)
+    force, duration = np.array([12.0, -7.0, 0.0]), 0.1
+    before = _momentum(be)
+    be.push(force, duration, 0.05)
+    hold = np.concatenate([[0.0, 0.0], env.unwrapped.gait.nominal_landing()[0], [0.25]])
+    for _ in range(int(round(duration / 0.01))):
+        be.step(hold)
+    delivered = _momentum(be) - before
+    np.testing.assert_allclose(delivered, force * duration, rtol=0.01, atol=0.01 * np.linalg.norm(force) * duration)
+    env.close()
+
+
+def test_state_errors_rejected_and_bad_configs():
+    env = gym.make("NaoBalance-v0")
+    with pytest.raises(ValueError, match="state_errors"):
+        env.reset(options={"episode": EpisodeSpec(state_errors=(StateError(3, com=(0.01, 0.0)),))})
+    with pytest.raises(ValueError, match="inconsistent configs"):
+        gym.make("NaoBalance-v0", bullet={"com_height": 0.26})
+    with pytest.raises(TypeError, match="substepz"):
+        gym.make("NaoBalance-v0", bullet={"substepz": 3})
+    with pytest.raises(ValueError, match="human"):
+        NaoBalanceEnv(render_mode="human")
+    env.close()
+
+
+def test_rgb_array_frames_and_proprioception():
+    env = gym.make("NaoBalance-v0", render_mode="rgb_array", render_size=(64, 48), proprioception=True)
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == env.observation_space.shape and obs.shape[0] == len(env.unwrapped.obs_names)
+    frame = env.render()
+    assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
+    env.close()
+
+
+def test_make_close_cycles_release_clients():
+    ids = []
+    for _ in range(20):
+        env = gym.make("NaoBalance-v0")
+        env.reset(seed=0)
+        ids.append(env.unwrapped.backend.client)
+        env.close()
+    assert not any(p.isConnected(physicsClientId=i) for i in ids)
