@@ -7,7 +7,7 @@
   (:mod:`nao_balance_env.reproduce`).
 * ``nao-balance train --base NAME --algo {ppo,sac} --timesteps T --out DIR`` — a residual policy
   (:mod:`nao_balance_env.residual`); ``--resume`` continues a run.
-* ``nao-balance video`` — needs the PyBullet env, not available in this version.
+* ``nao-balance video --out results/episode.gif`` — a pushed episode of ``NaoBalance-v0`` as a GIF.
 
 Bad input (unknown suite, controller, backend, unreadable model) exits with status 2 and a
 message naming it.
@@ -63,7 +63,11 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--checkpoint-every", type=int, default=50_000, help="steps between checkpoints")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out")
     tr.add_argument("--out", default="results/residual", help="run directory")
-    vd = sub.add_parser("video", help="render an episode to GIF/MP4 (PyBullet env)")
+    vd = sub.add_parser("video", help="render a pushed episode of NaoBalance-v0 to a GIF")
+    vd.add_argument("--controller", default="thesis", help="controller name (default thesis)")
+    vd.add_argument("--seconds", type=float, default=3.0, help="episode length (s, default 3)")
+    vd.add_argument("--push", type=float, nargs=2, default=(20.0, 0.0), metavar=("FX", "FY"),
+                    help="force (N) of a 0.1 s torso push at 1.0 s (default 20 0)")  # fmt: skip
     vd.add_argument("--out", default="results/episode.gif")
     return p
 
@@ -171,6 +175,20 @@ def _train(args) -> int:
     return 0
 
 
+def _video(args) -> int:
+    from .episodes import EpisodeSpec, Push
+    from .video import record_episode
+
+    if args.controller not in controllers.CONTROLLERS and not args.controller.startswith("residual:"):
+        return _fail(f"unknown controller {args.controller!r}; known controllers: {sorted(controllers.CONTROLLERS)}")
+    if not args.seconds > 0:
+        return _fail(f"--seconds must be positive, got {args.seconds}")
+    spec = EpisodeSpec(pushes=(Push(1.0, 0.1, tuple(args.push)),))
+    res = record_episode(args.out, args.controller, spec, seconds=args.seconds)
+    print(f"wrote {res['path']} ({res['frames']} frames; {'fell' if res['fell'] else 'did not fall'})")
+    return 0
+
+
 def main(argv=None) -> int:
     """Entry point of the ``nao-balance`` console script."""
     parser = _parser()
@@ -184,7 +202,7 @@ def main(argv=None) -> int:
     if args.command == "train":
         return _train(args)
     if args.command == "video":
-        return _fail("video needs the PyBullet env NaoBalance-v0, which is not available yet in this version")
+        return _video(args)
     return _fail(f"unknown command {args.command!r}")  # pragma: no cover - argparse rejects first
 
 

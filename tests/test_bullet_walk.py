@@ -150,3 +150,68 @@ def test_joint_velocity_clamp_is_the_fastest_joint_limit(backend):
         st = pb.getJointStates(backend.robot, backend._leg_all, physicsClientId=backend.client)
         peak = max(peak, max(abs(s[1]) for s in st))
     assert peak > 4.2  # the roll joints' 4.16 rad/s limit would clamp every joint
+
+
+def test_nominal_reference_follows_the_shared_timing_convention():
+    """NominalWalk's preview reference equals gait.future_reference (the planners' one) at every phase."""
+    from nao_balance_env.config import BalanceConfig
+    from nao_balance_env.gait import following_offsets, future_reference, nominal_landing
+
+    cfg = BalanceConfig(lateral_convention="physical", step_length=0.03)
+    walk = NominalWalk(step_length=0.03, foot_separation=cfg.foot_separation, step_cycles=cfg.step_cycles)
+    n = walk.gains.n_preview
+    for k in range(2 * walk.step_cycles):
+        side = walk.support_side(k)
+        r = walk.step_cycles - k % walk.step_cycles
+        assert walk.remaining(k) == pytest.approx(r * walk.dt)
+        ref = future_reference(np.zeros(2), None, np.full(2, r), nominal_landing(cfg, side),
+                               following_offsets(cfg, side).T, walk.step_cycles, n, walk.dt)
+        np.testing.assert_allclose(walk.p_ref_support(k), ref, atol=1e-12)
+        # the last sample of the current step (touchdown) is still on the current support foot
+        np.testing.assert_array_equal(walk.p_ref_support(k)[:, r - 1], [0.0, 0.0])
+
+
+def _walk_with_push(b, walk, force, k_push, cycles):
+    b.reset(walk.first_support, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+    est = []
+    for k in range(cycles):
+        if force is not None and k == k_push:
+            b.push(force, 0.1)
+        b.step(walk.action(k, b.lipm_state_support))
+        est.append(b.lipm_state)
+    return np.array(est)
+
+
+@pytest.mark.parametrize("axis", [0, 1])
+def test_push_shows_up_in_the_estimated_lipm_state(backend, axis):
+    """After a 0.1 s torso push the estimate (what a planner observes) moves in the push direction."""
+    walk = NominalWalk(step_length=0.0)
+    k_push, cycles = 105, 125  # mid-step of a left-support step
+    force = np.zeros(3)
+    force[axis] = 8.0  # 0.8 N s
+    ref = _walk_with_push(backend, walk, None, k_push, cycles)
+    pushed = _walk_with_push(backend, walk, force, k_push, cycles)
+    assert not backend.fallen
+    d = pushed - ref  # (cycles, 2, 3): same deterministic simulation without the push
+    np.testing.assert_array_equal(d[:k_push], 0.0)
+    k_end = k_push + 10  # the push lasts 10 cycles
+    # (measured with the default gains L = 0.1: +8.5 / +12 mm/s after 5 cycles, +16 / +23 mm/s at
+    # the end of the push, +2.4 / +3.4 mm 3 cycles later, x / y push; the body gets ~0.15 m/s and
+    # the preview law starts braking it, so the estimate turns back after the push)
+    assert d[k_push + 4, axis, 1] > 0.005  # m/s, within 5 cycles
+    assert d[k_end - 1, axis, 1] > 0.012
+    assert d[k_end + 2, axis, 0] > 0.0015  # m
+    assert abs(d[k_end - 1, 1 - axis, 1]) < 0.3 * d[k_end - 1, axis, 1]  # the other plane barely
+
+
+def test_estimate_without_feedback_ignores_pushes():
+    """With state_feedback = 0 the estimate is the desired state: the test above would fail."""
+    walk = NominalWalk(step_length=0.0)
+    b = NaoBulletBackend(BulletConfig(state_feedback=(0.0, 0.0, 0.0)))
+    try:
+        # before the first touchdown (after it the support frame is the measured landed foot)
+        ref = _walk_with_push(b, walk, None, 5, 24)
+        pushed = _walk_with_push(b, walk, [8.0, 0.0, 0.0], 5, 24)
+    finally:
+        b.close()
+    np.testing.assert_array_equal(pushed, ref)

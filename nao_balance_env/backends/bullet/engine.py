@@ -15,7 +15,8 @@ time left in the current step (s) counted from the start of this cycle. A value 
 Per cycle the engine
 
 1. forms the estimated LIPM state ``x_hat = x_d + L (x_meas - x_d)`` per plane (``L`` is
-   :attr:`BulletConfig.state_feedback`; measured CoM, CoM velocity and CoP),
+   :attr:`BulletConfig.state_feedback`, default 0.1 on CoM and CoM velocity, 0 on the CoP;
+   measured CoM, CoM velocity and CoP), so pushes reach the planner's observation,
 2. advances the desired state ``x_d(k+1) = A x_hat(k) + B u`` (exact LIPM discretisation of
    :mod:`nao_balance_env.lipm`),
 3. re-plans the swing foot (:class:`~.swing.SwingTrajectory`) to the landing point,
@@ -72,10 +73,27 @@ class BulletConfig:
         gravity: gravitational acceleration (m/s^2).
         swing_height: apex of the swing sole above the ground (m).
         landing_lead: cycles before the end of the step at which the swing sole reaches the
-            ground. The ZOH LIPM ramps the ZMP from the old to the new foot during the last
-            cycle of a step, so the new foot must already be on the ground then (1 cycle).
-        state_feedback: gains ``L = (L_c, L_v, L_p)`` blending measured into desired state for
-            the estimate ``x_hat`` (0: desired state only; 1: measured only).
+            ground (0: at the end of the touchdown cycle). By the shared timing convention
+            (:mod:`nao_balance_env.backends.lipm`) the ZMP of the touchdown sample is still on
+            the old foot and the preview law moves it to the new foot during the first cycle
+            of the new step, so the new foot need only be down at the end of the touchdown
+            cycle; landing earlier lets the (slightly sagging) swing foot strike the ground one
+            cycle before the switch, which costs more CoP error than it saves (measured).
+        lift_delay: cycles at the start of a step during which the new swing foot (the old
+            support foot) is held on the ground while the ZMP moves across (0: it lifts at
+            once, following its minimum-jerk profile, which barely leaves the ground in the
+            first cycle; 1 measured worse: the held foot keeps load one cycle longer).
+        state_feedback: observer gains ``L = (L_c, L_v, L_p)`` per state component: the
+            estimate is ``x_hat = x_pred + L (y - x_pred)`` with the prediction ``x_pred =
+            A x_hat + B u`` (the desired state) and the measurement ``y`` = measured CoM, CoM
+            velocity and CoP (0: prediction only, pushes are invisible to a planner; 1:
+            measured only). Default ``(0.1, 0.1, 0)``: a modest steady-state (Luenberger /
+            Kalman-style) gain on the CoM and its velocity. It makes a push visible to the
+            planner within a few cycles and lets the preview law act on the real CoM, which
+            also removes most of the mid-step multibody CoP pattern; gains of 0.3 and more
+            make the closed loop through the joint servos oscillate and the robot fall.
+            The CoP is not fed back by default: it differs from the LIPM ZMP by the multibody
+            terms and the contact transients at the support switch (tens of mm).
         com_iterations: full-body CoM correction iterations per cycle (warm-started).
         dynamics_filter: EXPERIMENTAL, off by default. If True, correct the commanded CoM so
             that the ZMP of the commanded multibody motion (not only of the LIPM) follows the
@@ -112,8 +130,9 @@ class BulletConfig:
     com_height: float = 0.255
     gravity: float = 9.81
     swing_height: float = 0.015
-    landing_lead: int = 1
-    state_feedback: tuple = (0.0, 0.0, 0.0)
+    landing_lead: int = 0
+    lift_delay: int = 0
+    state_feedback: tuple = (0.1, 0.1, 0.0)
     com_iterations: int = 1
     dynamics_filter: bool = False
     dynamics_filter_height: float = 0.255
@@ -142,8 +161,10 @@ class BulletConfig:
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"BulletConfig.{name} must be an integer >= 1, got {v!r}")
-        if int(self.landing_lead) != self.landing_lead or self.landing_lead < 0:
-            raise ValueError(f"BulletConfig.landing_lead must be an integer >= 0, got {self.landing_lead!r}")
+        for name in ("landing_lead", "lift_delay"):
+            v = getattr(self, name)
+            if int(v) != v or v < 0:
+                raise ValueError(f"BulletConfig.{name} must be an integer >= 0, got {v!r}")
         if int(self.sensor_delay) != self.sensor_delay or self.sensor_delay < 0:
             raise ValueError(f"BulletConfig.sensor_delay must be an integer >= 0, got {self.sensor_delay!r}")
         if len(self.state_feedback) != 3 or not all(0.0 <= float(v) <= 1.0 for v in self.state_feedback):
@@ -451,7 +472,10 @@ class NaoBulletBackend:
         # 3: swing foot
         target = self._support_pos[:2] + a[2:4]
         n_fly = n_rem - cfg.landing_lead
-        swing_pos = self._swing.advance(target, max(n_fly, 1) * dt, dt)
+        if self._phase < cfg.lift_delay and n_fly >= 2:
+            swing_pos = self._swing.pos  # load-transfer cycle: the old support foot stays down
+        else:
+            swing_pos = self._swing.advance(target, max(n_fly, 1) * dt, dt)
         feet = {self.support_side: self._support_pos, -self.support_side: swing_pos}
         # 4-5: posture
         com = np.array([self._x_des[0, 0], self._x_des[1, 0], cfg.com_height])

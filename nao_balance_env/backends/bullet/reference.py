@@ -4,7 +4,9 @@ No double support: the reference ZMP of every step is the centre of its support 
 ``foot_separation`` apart laterally, ``step_length`` forward per step (0: stepping in place),
 ``step_cycles`` cycles per step. The reference is built in the *support-foot frame* from the
 nominal landing offsets, like the env's nominal controller does, so slips of the real feet do
-not accumulate. A standing prelude (ZMP midway between the feet, both feet down) is simulated
+not accumulate. Timing is the planners' (:func:`nao_balance_env.gait.future_reference`): with
+``r`` remaining cycles the samples ``k+1 .. k+r`` (the touchdown sample included) are on the
+current support foot, the new foot's ZMP starts at the sample after the touchdown. A standing prelude (ZMP midway between the feet, both feet down) is simulated
 on the pure LIPM only, to give the engine a consistent initial state at the start of step 0.
 """
 
@@ -61,7 +63,10 @@ class NominalWalk:
         j = k % self.step_cycles
         side = self.support_side(k)
         i = np.arange(1, n + 1)
-        step = (j + i) // self.step_cycles  # 0: current step, 1: next, ...
+        # shared convention (:mod:`nao_balance_env.backends.lipm`, :func:`~nao_balance_env.gait.
+        # future_reference`): with r = step_cycles - j remaining cycles, samples k+1 .. k+r
+        # (the last one included) belong to the current step
+        step = (j + i - 1) // self.step_cycles  # 0: current step, 1: next, ...
         # cumulative nominal offsets: x grows by step_length per step, y alternates
         x = step * self.step_length
         y = np.where(step % 2 == 1, -side * self.foot_separation, 0.0)
@@ -85,7 +90,7 @@ class NominalWalk:
         for k in range(-n_pre, 0):
             i = np.arange(1, n + 1)
             kk = k + i
-            step = np.where(kk >= 0, kk // self.step_cycles, -1)
+            step = np.where(kk >= 1, (kk - 1) // self.step_cycles, -1)  # sample 0 still midway
             fx = np.where(step >= 0, step * self.step_length, 0.0)
             fy = np.where(step >= 0, np.where(step % 2 == 0, self.first_foot[1], -self.first_foot[1]), 0.0)
             x = step_state(self.gains, x, preview_control(self.gains, x, np.stack([fx, fy])))
