@@ -9,7 +9,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from .config import LEFT, RIGHT, BalanceConfig
-from .episodes import EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push, StateError
+from .episodes import BallHit, EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push, StateError
 
 __all__ = [
     "BalanceConfig",
@@ -18,6 +18,7 @@ __all__ = [
     "StateError",
     "GaussianStateErrors",
     "Push",
+    "BallHit",
     "LEFT",
     "RIGHT",
     "LIPM_ENV_ID",

@@ -147,6 +147,8 @@ class NaoBalanceEnv(BalanceEnv):
         self.backend.reset(support_side=side, lipm_state=x0, support_foot=tuple(support), swing_foot=tuple(previous))
         self.gait.reset(1, foot=support[None, :])
         self._pushes = sorted(spec.pushes, key=lambda p: p.start)
+        self._balls = self._plan_balls(spec.balls, support)
+        self._live_balls = []
         self._cycle = 0
         return self._observe(), {"episode": spec, "time": 0.0}
 
@@ -159,6 +161,7 @@ class NaoBalanceEnv(BalanceEnv):
         nominal = gait.nominal_landing()[0]
         act = gait.clip(a)
         pushed = self._start_pushes()
+        balls = self._update_balls()
         be = self.backend
         be.step(np.concatenate([act.u[0], act.landing[0], [act.remaining[0] * c.dt]]))
         self._cycle += 1
@@ -187,6 +190,8 @@ class NaoBalanceEnv(BalanceEnv):
             },
             "touchdown": td,
             "push_started": pushed,
+            "balls_released": balls,
+            "ball_contact_force": self._ball_contact_force(),
             "fall_reason": self._fall_reason() if terminated else None,
         }
         return self._observe(), reward, terminated, False, info
@@ -229,6 +234,77 @@ class NaoBalanceEnv(BalanceEnv):
             started.append({"start": push.start, "force": push.force, "duration": push.duration,
                             "height": c.com_height if push.height is None else push.height})  # fmt: skip
         return started
+
+    # ------------------------------------------------------------------ ball hits (Sec. 5.2)
+    # Pendulum time from release to the lowest point uses the physical-pendulum formula of
+    # BallHit.swing_time; the lowest point is placed just against the robot's *nominal* position
+    # at the hit time (nominal_com_trajectory), so the spec does not depend on the controller.
+    # The ball is removed 0.3 s after its nominal contact time (one hit per ball, as in the
+    # thesis's experiment, where the ball was caught after the hit).
+    _BALL_STANDOFF = 0.03  # m: lowest point this far inside the torso's nominal front/side face
+
+    def _plan_balls(self, balls, support) -> list:
+        from .backends.lipm import nominal_com_trajectory
+
+        if not balls:
+            return []
+        c = self.config
+        last = max(b.time for b in balls)
+        com = nominal_com_trajectory(c, int(math.ceil(last / c.dt)) + 1) + support
+        plans = []
+        for b in balls:
+            release = b.time - b.swing_time(c.gravity)
+            if release < 0.0:
+                raise ValueError(
+                    f"BallHit.time = {b.time!r} s is too early: the swing takes {b.swing_time(c.gravity):.3f} s "
+                    "from release, so the ball would have to be released before the episode starts"
+                )
+            k = int(round(b.time / c.dt))
+            d = np.array([math.cos(b.direction), math.sin(b.direction)])
+            half = abs(d[0]) * 0.0425 + abs(d[1]) * 0.06  # torso box half-depth / half-width (model.py)
+            lowest = np.array([*(com[k] - d * (b.radius + half - self._BALL_STANDOFF)), b.contact_height])
+            anchor = lowest + np.array([0.0, 0.0, b.string_length])
+            theta0 = math.acos(1.0 - b.drop_height / b.string_length)
+            start = anchor + b.string_length * np.array([-math.sin(theta0) * d[0], -math.sin(theta0) * d[1], -math.cos(theta0)])
+            plans.append({"ball": b, "release": release, "anchor": anchor, "start": start, "remove": b.time + 0.3})
+        return sorted(plans, key=lambda q: q["release"])
+
+    def _update_balls(self) -> list:
+        import pybullet as p
+
+        c = self.config
+        be = self.backend
+        cid = be.client
+        t0, t1 = self._cycle * c.dt, (self._cycle + 1) * c.dt
+        released = []
+        while self._balls and self._balls[0]["release"] < t1 - 1e-12:
+            plan = self._balls.pop(0)
+            b = plan["ball"]
+            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=b.radius, physicsClientId=cid)
+            visual = p.createVisualShape(p.GEOM_SPHERE, radius=b.radius, rgbaColor=[0.9, 0.9, 0.9, 1], physicsClientId=cid)
+            body = p.createMultiBody(b.mass, shape, visual, basePosition=plan["start"].tolist(), physicsClientId=cid)
+            p.changeDynamics(body, -1, linearDamping=0.0, angularDamping=0.0, restitution=0.5, physicsClientId=cid)
+            pivot = (plan["anchor"] - plan["start"]).tolist()
+            p.createConstraint(body, -1, -1, -1, p.JOINT_POINT2POINT, [0, 0, 0], pivot, plan["anchor"].tolist(),
+                               physicsClientId=cid)  # fmt: skip
+            self._live_balls.append((body, plan["remove"]))
+            released.append({"release": plan["release"], "time": b.time, "energy_J": b.energy, "body": body})
+        for body, remove in list(self._live_balls):
+            if t0 >= remove - 1e-12:
+                p.removeBody(body, physicsClientId=cid)
+                self._live_balls.remove((body, remove))
+        return released
+
+    def _ball_contact_force(self) -> float:
+        """Total normal force (N) between live balls and the robot at the end of the cycle."""
+        import pybullet as p
+
+        be = self.backend
+        total = 0.0
+        for body, _ in self._live_balls:
+            for cp in p.getContactPoints(bodyA=body, bodyB=be.robot, physicsClientId=be.client):
+                total += cp[9]
+        return total
 
     def _fall_reason(self) -> str:
         be = self.backend

@@ -114,6 +114,8 @@ def _evaluate(args) -> int:
     t0 = time.perf_counter()
     if args.backend == "bullet" and (args.suite.startswith("thesis") or args.bisection):
         return _fail(f"suite {args.suite!r} / --bisection need the point-mass backend (--backend lipm)")
+    if args.backend == "lipm" and args.suite.startswith("ball-"):
+        return _fail(f"suite {args.suite!r} needs the multibody backend (--backend bullet)")
     results = evaluate(names, suite, workers=args.workers, reference=args.reference, progress=not args.no_progress,
                        backend=args.backend)  # fmt: skip
     write_outputs(results, suite, args.out, backend=args.backend)

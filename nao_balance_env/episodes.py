@@ -17,6 +17,8 @@ Disturbance kinds (SI units):
 * :class:`Push` — a constant force (N) on the robot over ``[start, start + duration)`` s; on the
   point-mass backend it accelerates the CoM (``F / mass``), the delivered impulse is
   ``force * duration`` (N s). ``height`` (m above ground) is used by multibody backends.
+* :class:`BallHit` — the thesis's real experiment (Sec. 5.2) in simulation: a ball on a string
+  released so that it swings into the robot; multibody backends only.
 
 Specs serialise to and from JSON (:meth:`EpisodeSpec.to_json`, :meth:`EpisodeSpec.from_json`);
 malformed input raises :class:`EpisodeFormatError` naming the offending field and value.
@@ -35,6 +37,7 @@ __all__ = [
     "StateError",
     "GaussianStateErrors",
     "Push",
+    "BallHit",
     "EpisodeSpec",
 ]
 
@@ -179,7 +182,68 @@ class Push:
         return self.start + self.duration
 
 
-_KINDS = {"state_errors": StateError, "gaussian_errors": GaussianStateErrors, "pushes": Push}
+@dataclass(frozen=True)
+class BallHit:
+    """A ball on a string swung into the robot (thesis Sec. 5.2: 460 g, 200 mm, about 2.03 J).
+
+    The ball hangs from an anchor ``string_length`` above the lowest point of its swing, which is
+    placed at ``contact_height`` just against the robot's nominal position at ``time``; it is
+    released from rest ``drop_height`` above that point (energy ``mass * g * drop_height``, the
+    thesis's 705 mm - 255 mm = 450 mm: 0.46 kg x 9.81 x 0.45 m = 2.03 J) early enough to pass the
+    lowest point at ``time``. The string is a rigid massless link (a point-to-point constraint).
+
+    Attributes:
+        time: when the ball passes the lowest point of its swing (s).
+        direction: horizontal direction in which the ball travels at contact (rad, world:
+            0 = +x, i.e. it hits the robot's back and pushes it forward; pi/2 = +y).
+        contact_height: height of the ball's centre at the lowest point (m); thesis 0.255
+            sagittal, 0.320 lateral.
+        drop_height: release height above the lowest point (m).
+        mass: ball mass (kg); radius: ball radius (m); string_length: pivot to ball centre (m).
+    """
+
+    time: float
+    direction: float
+    contact_height: float = 0.255
+    drop_height: float = 0.45
+    mass: float = 0.46
+    radius: float = 0.10
+    string_length: float = 0.6
+
+    def __post_init__(self) -> None:
+        owner = "BallHit"
+        object.__setattr__(self, "time", _number(owner, "time", self.time, minimum=0.0))
+        object.__setattr__(self, "direction", _number(owner, "direction", self.direction))
+        for name in ("contact_height", "drop_height", "mass", "radius", "string_length"):
+            object.__setattr__(self, name, _number(owner, name, getattr(self, name), minimum=0.0, strict=True))
+        if self.drop_height >= self.string_length:
+            raise EpisodeFormatError(
+                f"BallHit.drop_height = {self.drop_height!r} m must be below string_length = {self.string_length!r} m"
+            )
+        if self.contact_height <= self.radius:
+            raise EpisodeFormatError(
+                f"BallHit.contact_height = {self.contact_height!r} m puts the ball (radius {self.radius!r} m) into the ground"
+            )
+
+    @property
+    def energy(self) -> float:
+        """Potential energy released, ``mass * 9.81 * drop_height`` (J)."""
+        return self.mass * 9.81 * self.drop_height
+
+    def swing_time(self, gravity: float = 9.81) -> float:
+        """Time (s) from release to the lowest point of the rigid pendulum (ball + massless rod).
+
+        Quarter period of a physical pendulum of amplitude ``theta0`` (``L (1 - cos theta0) =
+        drop_height``): ``sqrt(I / (m g L)) K(sin^2(theta0 / 2))``, ``I = m L^2 + 2/5 m r^2``.
+        """
+        from scipy.special import ellipk
+
+        theta0 = math.acos(1.0 - self.drop_height / self.string_length)
+        inertia = self.string_length**2 + 0.4 * self.radius**2
+        return math.sqrt(inertia / (gravity * self.string_length)) * float(ellipk(math.sin(theta0 / 2) ** 2))
+
+
+_KINDS = {"state_errors": StateError, "gaussian_errors": GaussianStateErrors, "pushes": Push, "balls": BallHit}
 
 
 @dataclass(frozen=True)
@@ -190,6 +254,7 @@ class EpisodeSpec:
         state_errors: deterministic :class:`StateError` s.
         gaussian_errors: windows of :class:`GaussianStateErrors`.
         pushes: :class:`Push` es.
+        balls: :class:`BallHit` s (multibody backends).
         duration: episode length (s) a suite intends (``None``: the env's time limit decides).
         label: free-form tag (suite name, sigma, ...), carried along for reporting.
     """
@@ -197,6 +262,7 @@ class EpisodeSpec:
     state_errors: tuple[StateError, ...] = ()
     gaussian_errors: tuple[GaussianStateErrors, ...] = ()
     pushes: tuple[Push, ...] = ()
+    balls: tuple[BallHit, ...] = ()
     duration: float | None = None
     label: str = ""
 
@@ -229,6 +295,8 @@ class EpisodeSpec:
             last = max(last, g.start_cycle + g.n_cycles - 1)
         for p in self.pushes:
             last = max(last, math.ceil(p.end / dt - 1e-9) - 1)
+        for b in self.balls:
+            last = max(last, math.ceil(b.time / dt))
         return last
 
     def state_error_schedule(self, n_cycles: int) -> np.ndarray:

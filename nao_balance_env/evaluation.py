@@ -186,14 +186,15 @@ def write_outputs(results: dict, suite: Suite, out: Path, backend: str = "lipm")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     impulses = np.array([sum(math.hypot(*p.impulse) for p in s.pushes) for s in suite.specs])
+    energies = np.array([sum(b.energy for b in s.balls) for s in suite.specs])
     with open(out / "episodes.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["controller", "episode", "label", "impulse_Ns", "success", "fall_time_s", "worst_margin_m",
+        w.writerow(["controller", "episode", "label", "impulse_Ns", "ball_energy_J", "success", "fall_time_s", "worst_margin_m",
                     "energy_m2_s2", "landing_adjustments", "duration_adjustments"])  # fmt: skip
         for name, r in results.items():
             e = r["episodes"]
             for i, spec in enumerate(suite.specs):
-                w.writerow([name, i, spec.label, f"{impulses[i]:.6g}", int(e["success"][i]), f"{e['fall_time'][i]:.6g}",
+                w.writerow([name, i, spec.label, f"{impulses[i]:.6g}", f"{energies[i]:.6g}", int(e["success"][i]), f"{e['fall_time'][i]:.6g}",
                             f"{e['worst_margin'][i]:.6g}", f"{e['energy'][i]:.6g}", int(e["landing_adjustments"][i]),
                             int(e["duration_adjustments"][i])])  # fmt: skip
     summary = {name: r["summary"] for name, r in results.items()}

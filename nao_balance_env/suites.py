@@ -16,6 +16,11 @@ else. Times are in seconds, forces in newtons.
   starting uniformly in [2.0, 2.5) s (one stride, every gait phase), force magnitude uniform in
   [0, 30] N; forward/backward (resp. left/right) with equal probability, or a uniformly random
   horizontal direction. Evaluated over 5 s.
+* ``ball-sagittal`` / ``ball-lateral`` (v1) — the thesis's real experiment (Sec. 5.2) in
+  simulation, 10 hits by default: a 460 g, 200 mm ball on a string released 450 mm above its
+  lowest point (2.03 J), hitting the front of the robot (travelling backward) at 255 mm, or its
+  left side (travelling rightward) at 320 mm, at a time uniform in [2.5, 3.0) s (one stride).
+  ``NaoBalance-v0`` only. Evaluated over 5 s.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .episodes import EpisodeSpec, GaussianStateErrors, Push, StateError
+from .episodes import BallHit, EpisodeSpec, GaussianStateErrors, Push, StateError
 
 __all__ = ["Suite", "SUITES", "make_suite", "THESIS_SIGMAS"]
 
@@ -39,6 +44,8 @@ _VERSIONS = {
     "push-sagittal": 1,
     "push-lateral": 1,
     "push-random": 1,
+    "ball-sagittal": 1,
+    "ball-lateral": 1,
 }
 SUITES = tuple(_VERSIONS)
 """Known suite names."""
@@ -107,9 +114,23 @@ def make_suite(name: str, seed: int = 0, episodes: int | None = None, dt: float 
         )
         _no_extra(params)
         return Suite(name, version, seed, specs, start + window, {"sigma": sigma})
+    rng = np.random.default_rng(np.random.SeedSequence([seed, list(_VERSIONS).index(name), version]))
+    if name.startswith("ball-"):
+        n = 10 if episodes is None else int(episodes)
+        sagittal = name == "ball-sagittal"
+        specs = tuple(
+            EpisodeSpec(
+                balls=(BallHit(time=float(rng.uniform(2.5, 3.0)), direction=math.pi if sagittal else -0.5 * math.pi,
+                               contact_height=0.255 if sagittal else 0.320),),  # fmt: skip
+                duration=5.0,
+                label=f"{name} #{i}",
+            )
+            for i in range(n)
+        )
+        _no_extra(params)
+        return Suite(name, version, seed, specs, run_5s, {})
     # push suites
     n = 100 if episodes is None else int(episodes)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, list(_VERSIONS).index(name), version]))
     specs = []
     for i in range(n):
         start = float(rng.uniform(2.0, 2.5))

@@ -144,3 +144,53 @@ def test_make_close_cycles_release_clients():
         ids.append(env.unwrapped.backend.client)
         env.close()
     assert not any(p.isConnected(physicsClientId=i) for i in ids)
+
+
+def test_ball_hit_swings_with_thesis_energy_and_hits_on_time():
+    """Sec. 5.2 in simulation: the 460 g ball swings with 2.03 J and hits near the planned time."""
+    import math
+
+    from nao_balance_env import BallHit
+
+    hit = BallHit(time=2.5, direction=math.pi, contact_height=0.255)
+    assert hit.energy == pytest.approx(2.03, abs=0.005)
+    env = gym.make("NaoBalance-v0")
+    spec = EpisodeSpec(balls=(hit,))
+    firsts = []
+    for name in ("nominal", "urata"):
+        ctl = controllers.make(name, env)
+        obs, _ = env.reset(options={"episode": spec})
+        be = env.unwrapped.backend
+        energies, first, kinetic_at_contact = [], None, None
+        for k in range(260):
+            obs, _, term, _, info = env.step(ctl.predict(obs)[0])
+            for body, _ in env.unwrapped._live_balls:
+                v, w = (np.array(a) for a in p.getBaseVelocity(body, physicsClientId=be.client))
+                z = p.getBasePositionAndOrientation(body, physicsClientId=be.client)[0][2]
+                kinetic = 0.5 * hit.mass * v @ v + 0.5 * 0.4 * hit.mass * hit.radius**2 * w @ w
+                if first is None:
+                    energies.append(kinetic + hit.mass * 9.81 * (z - hit.contact_height))
+                    kinetic_at_contact = kinetic
+            if info["ball_contact_force"] > 0 and first is None:
+                first = (k + 1) * 0.01
+            if term:
+                break
+        # mechanical energy of the swing before contact: the thesis's 2.03 J
+        assert np.allclose(energies[:-1], hit.energy, rtol=0.01)
+        assert first is not None and hit.time - 0.15 < first < hit.time + 0.05
+        firsts.append((first, kinetic_at_contact))
+    # on the nominal gait the ball meets the robot at the bottom of its swing, with its energy
+    assert abs(firsts[0][0] - hit.time) < 0.03 and firsts[0][1] > 0.9 * hit.energy
+    env.close()
+
+
+def test_ball_suites_and_lipm_rejects_balls():
+    from nao_balance_env.backends.lipm import LipmBatch
+    from nao_balance_env.suites import make_suite
+
+    for name, height in (("ball-sagittal", 0.255), ("ball-lateral", 0.32)):
+        suite = make_suite(name, seed=0)
+        assert len(suite) == 10 and all(s.balls[0].contact_height == height for s in suite.specs)
+        assert all(2.5 <= s.balls[0].time < 3.0 for s in suite.specs)
+    with pytest.raises(ValueError, match="multibody"):
+        LipmBatch(nao_balance_env.BalanceConfig()).reset(make_suite("ball-lateral", seed=0).specs)

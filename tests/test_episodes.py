@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from nao_balance_env import EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push, StateError
+from nao_balance_env import BallHit, EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push, StateError
 
 
 def _spec():
@@ -13,6 +13,7 @@ def _spec():
         state_errors=(StateError(236, com=(0.002, 0.002), zmp=(0.003, 0.003)),),
         gaussian_errors=(GaussianStateErrors(10, 5, sigma_com=0.001, sigma_zmp=0.002, seed=7),),
         pushes=(Push(1.005, 0.1, (20.0, -5.0), height=0.3),),
+        balls=(BallHit(2.5, 3.14159, contact_height=0.32),),
         duration=5.0,
         label="x",
     )
@@ -62,6 +63,8 @@ def test_gaussian_is_deterministic_and_scaled():
         ('{"pushes": [{"start": 1, "duration": 0.1, "force": [1, 2], "colour": 1}]}', "colour"),
         ('{"format_version": 99}', "format_version"),
         ('{"duration": "long"}', "duration"),
+        ('{"balls": [{"time": 2.0, "direction": 0, "drop_height": 0.7}]}', "drop_height"),
+        ('{"balls": [{"time": 2.0, "direction": 0, "contact_height": 0.05}]}', "contact_height"),
     ],
 )
 def test_malformed_json_names_the_field(text, needle):

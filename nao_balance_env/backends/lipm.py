@@ -42,7 +42,7 @@ from ..gait import following_offsets, future_reference, nominal_landing, polygon
 from ..gait_state import GaitTracker
 from ..lipm import preview_control, step_state
 
-__all__ = ["LipmBatch", "LipmStep", "periodic_initial_state"]
+__all__ = ["LipmBatch", "LipmStep", "periodic_initial_state", "nominal_com_trajectory"]
 
 
 @lru_cache(maxsize=16)
@@ -79,6 +79,32 @@ def periodic_initial_state(config: BalanceConfig) -> np.ndarray:
         raise RuntimeError("the nominal gait did not converge to a periodic orbit")
     x.setflags(write=False)
     return x
+
+
+def nominal_com_trajectory(config: BalanceConfig, n_cycles: int) -> np.ndarray:
+    """(n_cycles + 1, 2) world CoM (m) of the undisturbed nominal walk from cycle 0.
+
+    Same initial state and preview law as the env with the nominal plan; used to aim ball hits
+    at where the robot nominally is (a spec must not depend on the controller).
+    """
+    gains = config.gains()
+    tracker = GaitTracker(config)
+    tracker.reset(1)
+    x = periodic_initial_state(config).copy()[None]
+    out = [x[0, :, 0].copy()]
+    for _ in range(n_cycles):
+        side = int(tracker.side[0])
+        land = tracker.landing[0]
+        offs = following_offsets(config, side).T
+        ref = future_reference(np.zeros(2), None, np.full(2, tracker.remaining[0]), land, offs,
+                               config.step_cycles, config.n_preview, config.dt)  # fmt: skip
+        x_rel = x[0] - np.stack([tracker.foot[0], np.zeros(2), tracker.foot[0]], axis=-1)
+        u = preview_control(gains, x_rel, ref)
+        act = tracker.clip(np.concatenate([u, land, [tracker.remaining[0] * config.dt]])[None])
+        x = step_state(gains, x, act.u)
+        tracker.advance(act, x[:, :, 2])
+        out.append(x[0, :, 0].copy())
+    return np.array(out)
 
 
 @dataclass
@@ -151,6 +177,10 @@ class LipmBatch:
         for i, s in enumerate(specs):
             if not isinstance(s, EpisodeSpec):
                 raise TypeError(f"specs[{i}] must be an EpisodeSpec, got {type(s).__name__}")
+            if s.balls:
+                raise ValueError(
+                    f"specs[{i}] has {len(s.balls)} BallHit(s): ball hits need a multibody backend (NaoBalance-v0)"
+                )
         c = self.config
         n = len(specs)
         self.n = n

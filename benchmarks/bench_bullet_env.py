@@ -1,0 +1,66 @@
+"""NaoBalance-v0 benchmark (not a test): real-time factor with a planner in the loop, and leaks.
+
+Prints the real-time factor per core of ``NaoBalance-v0`` with the ``thesis`` planner in the
+loop (simulated seconds per wall-clock second, one process), and the resident memory and open
+PyBullet clients after 200 make/reset/close cycles.
+
+Run: ``python3 benchmarks/bench_bullet_env.py [--seconds 10] [--cycles 200]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import resource
+import time
+
+import gymnasium as gym
+import pybullet as p
+
+import controllers
+import nao_balance_env  # noqa: F401
+
+
+def rss_mb() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # pragma: no cover
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--seconds", type=float, default=10.0)
+    ap.add_argument("--cycles", type=int, default=200)
+    ap.add_argument("--controller", default="thesis")
+    args = ap.parse_args()
+    env = gym.make("NaoBalance-v0", max_episode_steps=100000)
+    ctl = controllers.make(args.controller, env)
+    obs, _ = env.reset(seed=0)
+    n = int(round(args.seconds / 0.01))
+    t0 = time.perf_counter()
+    for _ in range(n):
+        obs, _, term, _, _ = env.step(ctl.predict(obs)[0])
+        if term:
+            obs, _ = env.reset()
+    wall = time.perf_counter() - t0
+    env.close()
+    print(f"NaoBalance-v0 with {args.controller} in the loop: {args.seconds / wall:.2f}x real time per core")
+    ids = []
+    start = rss_mb()
+    for k in range(args.cycles):
+        env = gym.make("NaoBalance-v0")
+        env.reset(seed=k)
+        ids.append(env.unwrapped.backend.client)
+        env.close()
+        if k == 9:
+            after10 = rss_mb()
+    end = rss_mb()
+    still = sum(p.isConnected(physicsClientId=i) for i in ids)
+    print(f"{args.cycles} make/reset/close cycles: {still} clients left connected; RSS {start:.0f} MB -> "
+          f"{after10:.0f} MB after 10 -> {end:.0f} MB after {args.cycles} "
+          f"({(end - after10) / max(args.cycles - 10, 1) * 1024:.1f} kB per cycle after warm-up)")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
