@@ -1,8 +1,8 @@
 """The ``nao-balance`` command line.
 
 * ``nao-balance evaluate`` — run controllers on an episode suite and write ``episodes.csv``,
-  ``summary.json``, ``summary.md`` and PNG plots; with no arguments: the four controllers on 100
-  episodes of ``push-random`` on the point-mass backend, into ``results/evaluate``.
+  ``summary.json``, ``summary.md`` and PNG plots; with no arguments: the four controllers on 20
+  episodes of ``push-random`` on ``NaoBalance-v0`` (2 workers), into ``results/evaluate``.
 * ``nao-balance reproduce-thesis --out DIR`` — the thesis's Sec. 5.1 tables and figures
   (:mod:`nao_balance_env.reproduce`).
 * ``nao-balance train --base NAME --algo {ppo,sac} --timesteps T --out DIR`` — a residual policy
@@ -34,15 +34,16 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="nao-balance", description="Nao balance environments and planners.")
     sub = p.add_subparsers(dest="command")
     ev = sub.add_parser("evaluate", help="evaluate controllers on an episode suite")
-    ev.add_argument("--backend", default="lipm", help=f"one of {list(BACKENDS)} (default lipm)")
+    ev.add_argument("--backend", default="bullet", help=f"one of {list(BACKENDS)} (default bullet: NaoBalance-v0)")
     ev.add_argument("--suite", default="push-random", help=f"one of {list(SUITES)} (default push-random)")
-    ev.add_argument("--episodes", type=int, default=100, help="episodes in the suite (default 100)")
+    ev.add_argument("--episodes", type=int, default=None,
+                    help="episodes in the suite (default 20 on bullet, 100 on lipm)")  # fmt: skip
     ev.add_argument("--seed", type=int, default=0, help="suite seed (default 0)")
     ev.add_argument("--controllers", default="thesis,nishiwaki_kagami,urata,nominal",
                     help="comma-separated controller names, or residual:DIR")  # fmt: skip
     ev.add_argument("--reference", default=None, help="controller for the paired McNemar test (default: first)")
     ev.add_argument("--sigma", type=float, default=None, help="sigma (m) for thesis-random")
-    ev.add_argument("--workers", type=int, default=1, help="worker processes (results do not depend on it)")
+    ev.add_argument("--workers", type=int, default=2, help="worker processes (default 2; results do not depend on it)")
     ev.add_argument("--bisection", action="store_true", help="also find the largest survivable impulses")
     ev.add_argument("--out", default="results/evaluate", help="output directory")
     ev.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -104,6 +105,8 @@ def _evaluate(args) -> int:
             return _fail(f"unknown controller {n!r}; known controllers: {sorted(controllers.CONTROLLERS)} or residual:DIR")
     if args.reference is not None and args.reference not in names:
         return _fail(f"--reference {args.reference!r} is not among --controllers {names}")
+    if args.episodes is None:
+        args.episodes = 20 if args.backend == "bullet" else 100
     if args.episodes < 1 or args.workers < 1:
         return _fail(f"--episodes and --workers must be >= 1, got {args.episodes} and {args.workers}")
     params = {"sigma": args.sigma} if args.sigma is not None else {}
@@ -160,8 +163,6 @@ def _train(args) -> int:
     problem = _check_backend(args.backend)
     if problem:
         return _fail(problem)
-    if args.backend != "lipm":
-        return _fail("training on backend 'bullet' is not available yet; use --backend lipm")
     if args.algo not in ALGOS:
         return _fail(f"unknown algorithm {args.algo!r}; known: {list(ALGOS)}")
     if args.base not in controllers.CONTROLLERS:

@@ -35,7 +35,8 @@ from .suites import Suite
 
 __all__ = ["evaluate", "write_outputs", "markdown_table", "max_survivable_impulse", "plot_impulses"]
 
-_FIELDS = ("success", "fall_time", "worst_margin", "energy", "landing_adjustments", "duration_adjustments")
+_FIELDS = ("success", "fall_time", "fall_reason", "worst_margin", "energy", "landing_adjustments",
+           "duration_adjustments")  # fmt: skip
 
 
 def _run_chunk(task) -> dict:
@@ -43,8 +44,13 @@ def _run_chunk(task) -> dict:
     if backend == "bullet":
         return run_bullet_episodes(name, specs, n_cycles)
     config = BalanceConfig()
-    res = run_batch(ctl.make(name, config), config, specs, n_cycles)
-    return {f: getattr(res, f) for f in _FIELDS}
+    return _lipm_records(run_batch(ctl.make(name, config), config, specs, n_cycles))
+
+
+def _lipm_records(res) -> dict:
+    rec = {f: getattr(res, f) for f in _FIELDS if f != "fall_reason"}
+    rec["fall_reason"] = np.where(res.success, "", "zmp_outside_support_polygon")
+    return rec
 
 
 def run_bullet_episodes(name: str, specs, n_cycles: int, env_kwargs: dict | None = None) -> dict:
@@ -61,7 +67,7 @@ def run_bullet_episodes(name: str, specs, n_cycles: int, env_kwargs: dict | None
     rec = {f: [] for f in _FIELDS}
     for spec in specs:
         obs, _ = env.reset(options={"episode": spec})
-        fall, worst, energy, land_adj, dur_adj, step_len, start = np.nan, np.inf, 0.0, 0, 0, 0, True
+        fall, reason, worst, energy, land_adj, dur_adj, step_len, start = np.nan, "", np.inf, 0.0, 0, 0, 0, True
         nominal = env.unwrapped.gait.nominal_landing()[0]
         for k in range(n_cycles):
             action, _ = controller.predict(obs, episode_start=np.array([start]))
@@ -78,11 +84,13 @@ def run_bullet_episodes(name: str, specs, n_cycles: int, env_kwargs: dict | None
                 nominal = env.unwrapped.gait.nominal_landing()[0]
             if terminated:
                 fall = (k + 1) * cfg.dt
+                reason = info["fall_reason"]
                 break
             if truncated:
                 break
         rec["success"].append(np.isnan(fall))
         rec["fall_time"].append(fall)
+        rec["fall_reason"].append(reason)
         rec["worst_margin"].append(worst)
         rec["energy"].append(energy)
         rec["landing_adjustments"].append(land_adj)
@@ -131,8 +139,7 @@ def evaluate(names, suite: Suite, config: BalanceConfig | None = None, workers: 
             if be == "bullet":
                 parts.append(run_bullet_episodes(name, specs, n_cycles))
             else:
-                res = run_batch(ctl.make(name, config), config, specs, n_cycles)
-                parts.append({f: getattr(res, f) for f in _FIELDS})
+                parts.append(_lipm_records(run_batch(ctl.make(name, config), config, specs, n_cycles)))
             bar.update(1)
     bar.close()
     results = {}
@@ -151,6 +158,7 @@ def evaluate(names, suite: Suite, config: BalanceConfig | None = None, workers: 
                 "mean_worst_margin_m": float(np.mean(rec["worst_margin"])),
                 "mean_landing_adjustments": float(np.mean(rec["landing_adjustments"])),
                 "mean_duration_adjustments": float(np.mean(rec["duration_adjustments"])),
+                "fall_reasons": {str(r): int(np.sum(rec["fall_reason"] == r)) for r in sorted(set(rec["fall_reason"]) - {""})},
             },
             "episodes": rec,
         }
@@ -189,12 +197,12 @@ def write_outputs(results: dict, suite: Suite, out: Path, backend: str = "lipm")
     energies = np.array([sum(b.energy for b in s.balls) for s in suite.specs])
     with open(out / "episodes.csv", "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["controller", "episode", "label", "impulse_Ns", "ball_energy_J", "success", "fall_time_s", "worst_margin_m",
+        w.writerow(["controller", "episode", "label", "impulse_Ns", "ball_energy_J", "success", "fall_time_s", "fall_reason", "worst_margin_m",
                     "energy_m2_s2", "landing_adjustments", "duration_adjustments"])  # fmt: skip
         for name, r in results.items():
             e = r["episodes"]
             for i, spec in enumerate(suite.specs):
-                w.writerow([name, i, spec.label, f"{impulses[i]:.6g}", f"{energies[i]:.6g}", int(e["success"][i]), f"{e['fall_time'][i]:.6g}",
+                w.writerow([name, i, spec.label, f"{impulses[i]:.6g}", f"{energies[i]:.6g}", int(e["success"][i]), f"{e['fall_time'][i]:.6g}", e["fall_reason"][i],
                             f"{e['worst_margin'][i]:.6g}", f"{e['energy'][i]:.6g}", int(e["landing_adjustments"][i]),
                             int(e["duration_adjustments"][i])])  # fmt: skip
     summary = {name: r["summary"] for name, r in results.items()}

@@ -3,6 +3,7 @@
 :func:`train` trains a residual (:class:`~nao_balance_env.wrappers.ResidualWrapper`) on top of
 a base planner with PPO or SAC on ``SubprocVecEnv`` workers, with ``VecNormalize`` on
 observations and rewards, periodic checkpoints (model + normalisation statistics) and resume.
+Either backend trains (``"lipm"``: fast; ``"bullet"``: ``NaoBalance-v0``, about 3x real time).
 Training episodes come from the env's ``random-push`` sampler seeded with
 ``seed + rank < TRAIN_SEED_LIMIT``; held-out evaluation suites are built with seeds from
 ``EVAL_SEED_OFFSET`` on (:func:`heldout_seed`), two disjoint seed ranges of different generators.
@@ -46,7 +47,12 @@ def heldout_seed(seed: int) -> int:
     return EVAL_SEED_OFFSET + int(seed)
 
 
-def _make_env(base: str, rank: int, seed: int, scale, include_base_action: bool, episode_steps: int):
+ENV_IDS = {"lipm": "NaoBalanceLIPM-v0", "bullet": "NaoBalance-v0"}
+"""Gymnasium id per backend."""
+
+
+def _make_env(base: str, rank: int, seed: int, scale, include_base_action: bool, episode_steps: int,
+              backend: str = "lipm"):  # fmt: skip
     def thunk():
         import gymnasium as gym
         import torch
@@ -55,7 +61,7 @@ def _make_env(base: str, rank: int, seed: int, scale, include_base_action: bool,
         import nao_balance_env  # noqa: F401  (registers the env in the subprocess)
 
         torch.set_num_threads(1)
-        env = gym.make("NaoBalanceLIPM-v0", disturbance="random-push", disturbance_params=TRAIN_PUSH,
+        env = gym.make(ENV_IDS[backend], disturbance="random-push", disturbance_params=TRAIN_PUSH,
                        max_episode_steps=episode_steps)  # fmt: skip
         env = ResidualWrapper(env, base, scale=scale, include_base_action=include_base_action)
         env = Monitor(env)
@@ -85,8 +91,8 @@ def train(
 
     if algo not in ALGOS:
         raise ValueError(f"unknown algorithm {algo!r}; known: {list(ALGOS)}")
-    if backend != "lipm":
-        raise ValueError(f"backend {backend!r} is not available for training yet; use 'lipm'")
+    if backend not in ENV_IDS:
+        raise ValueError(f"unknown backend {backend!r}; known: {list(ENV_IDS)}")
     if base not in controllers.CONTROLLERS:
         raise ValueError(f"unknown base controller {base!r}; known: {sorted(controllers.CONTROLLERS)}")
     if not 0 <= seed < TRAIN_SEED_LIMIT - n_envs:
@@ -101,7 +107,7 @@ def train(
     torch.set_num_threads(1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    thunks = [_make_env(base, i, seed, tuple(scale), include_base_action, episode_steps) for i in range(n_envs)]
+    thunks = [_make_env(base, i, seed, tuple(scale), include_base_action, episode_steps, backend) for i in range(n_envs)]
     venv = SubprocVecEnv(thunks) if n_envs > 1 else DummyVecEnv(thunks)
     cls = PPO if algo == "ppo" else SAC
     done_before = 0
@@ -136,7 +142,7 @@ def train(
         "total_timesteps": int(model.num_timesteps),
         "n_envs": n_envs,
         "training_push": TRAIN_PUSH,
-        "config": BalanceConfig().to_dict(),
+        "config": BalanceConfig(**({"lateral_convention": "physical"} if backend == "bullet" else {})).to_dict(),
     }
     (out / "residual.json").write_text(json.dumps(meta, indent=2))
     venv.close()

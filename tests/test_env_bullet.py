@@ -161,7 +161,7 @@ def test_ball_hit_swings_with_thesis_energy_and_hits_on_time():
         ctl = controllers.make(name, env)
         obs, _ = env.reset(options={"episode": spec})
         be = env.unwrapped.backend
-        energies, first, kinetic_at_contact = [], None, None
+        energies, kinetics, first = [], [], None
         for k in range(260):
             obs, _, term, _, info = env.step(ctl.predict(obs)[0])
             for body, _ in env.unwrapped._live_balls:
@@ -170,7 +170,7 @@ def test_ball_hit_swings_with_thesis_energy_and_hits_on_time():
                 kinetic = 0.5 * hit.mass * v @ v + 0.5 * 0.4 * hit.mass * hit.radius**2 * w @ w
                 if first is None:
                     energies.append(kinetic + hit.mass * 9.81 * (z - hit.contact_height))
-                    kinetic_at_contact = kinetic
+                    kinetics.append(kinetic)
             if info["ball_contact_force"] > 0 and first is None:
                 first = (k + 1) * 0.01
             if term:
@@ -178,7 +178,7 @@ def test_ball_hit_swings_with_thesis_energy_and_hits_on_time():
         # mechanical energy of the swing before contact: the thesis's 2.03 J
         assert np.allclose(energies[:-1], hit.energy, rtol=0.01)
         assert first is not None and hit.time - 0.15 < first < hit.time + 0.05
-        firsts.append((first, kinetic_at_contact))
+        firsts.append((first, kinetics[-2]))  # the last sample before the contact
     # on the nominal gait the ball meets the robot at the bottom of its swing, with its energy
     assert abs(firsts[0][0] - hit.time) < 0.03 and firsts[0][1] > 0.9 * hit.energy
     env.close()

@@ -46,7 +46,7 @@ def test_evaluate_identical_with_one_and_two_workers():
     two = evaluate(names, suite, workers=2)
     for n in names:
         for field, values in one[n]["episodes"].items():
-            assert np.array_equal(values, two[n]["episodes"][field], equal_nan=True), (n, field)
+            assert np.array_equal(values, two[n]["episodes"][field], equal_nan=values.dtype.kind == "f"), (n, field)
         assert json.dumps(one[n]["summary"]) == json.dumps(two[n]["summary"])
     assert "mcnemar_vs_thesis" in one["urata"]["summary"]
 
@@ -116,10 +116,18 @@ def test_bad_cli_input_exits_nonzero_naming_it(args, needle):
 
 
 def test_cli_evaluate_writes_outputs(tmp_path):
-    proc = _cli("evaluate", "--episodes", "8", "--out", str(tmp_path), "--no-progress")
+    proc = _cli("evaluate", "--backend", "lipm", "--episodes", "8", "--out", str(tmp_path), "--no-progress")
     assert proc.returncode == 0, proc.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())["controllers"]
     assert set(summary) == {"thesis", "nishiwaki_kagami", "urata", "nominal"}
     for s in summary.values():
         assert s["episodes"] == 8 and 0 <= s["successes"] <= 8 and len(s["ci95"]) == 2
     assert (tmp_path / "success_vs_impulse.png").stat().st_size > 0 and "| thesis |" in proc.stdout
+
+
+def test_cli_evaluate_on_the_bullet_backend(tmp_path):
+    proc = _cli("evaluate", "--episodes", "2", "--controllers", "thesis,nominal", "--workers", "1",
+                "--out", str(tmp_path), "--no-progress")  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((tmp_path / "summary.json").read_text())
+    assert data["suite"]["backend"] == "bullet" and data["controllers"]["thesis"]["episodes"] == 2
