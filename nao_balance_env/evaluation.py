@@ -20,7 +20,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +28,7 @@ import controllers as ctl
 
 from .config import BalanceConfig
 from .episodes import EpisodeSpec, Push
+from .parallel import map_tasks
 from .rollout import run_batch
 from .stats import mcnemar_exact, wilson_interval
 from .suites import Suite
@@ -40,10 +40,9 @@ _FIELDS = ("success", "fall_time", "fall_reason", "worst_margin", "energy", "lan
 
 
 def _run_chunk(task) -> dict:
-    name, specs, n_cycles, backend = task
+    name, specs, n_cycles, backend, config = task
     if backend == "bullet":
         return run_bullet_episodes(name, specs, n_cycles)
-    config = BalanceConfig()
     return _lipm_records(run_batch(ctl.make(name, config), config, specs, n_cycles))
 
 
@@ -111,9 +110,9 @@ def evaluate(names, suite: Suite, config: BalanceConfig | None = None, workers: 
     """
     if backend not in ("lipm", "bullet"):
         raise ValueError(f"unknown backend {backend!r}; known: ['lipm', 'bullet']")
+    if config is not None and backend == "bullet":
+        raise ValueError("the bullet backend evaluates NaoBalance-v0's default configuration; pass config=None")
     config = config or BalanceConfig()
-    if config != BalanceConfig() and (workers > 1 or backend == "bullet"):
-        raise ValueError("workers > 1 and the bullet backend support the default configuration only")
     names = list(names)
     if not names:
         raise ValueError("evaluate needs at least one controller name")
@@ -123,24 +122,12 @@ def evaluate(names, suite: Suite, config: BalanceConfig | None = None, workers: 
     n = len(suite)
     chunks = max(1, min(workers, n))
     bounds = np.linspace(0, n, chunks + 1).astype(int)
-    tasks = [(name, suite.specs[a:b], suite.n_cycles, backend)
+    tasks = [(name, suite.specs[a:b], suite.n_cycles, backend, config)
              for name in names for a, b in zip(bounds[:-1], bounds[1:], strict=True)]  # fmt: skip
     from tqdm import tqdm
 
     bar = tqdm(total=len(tasks), desc="evaluate", unit="chunk", disable=not progress)
-    parts = []
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for part in pool.map(_run_chunk, tasks):
-                parts.append(part)
-                bar.update(1)
-    else:
-        for name, specs, n_cycles, be in tasks:
-            if be == "bullet":
-                parts.append(run_bullet_episodes(name, specs, n_cycles))
-            else:
-                parts.append(_lipm_records(run_batch(ctl.make(name, config), config, specs, n_cycles)))
-            bar.update(1)
+    parts = map_tasks(_run_chunk, tasks, workers, bar)
     bar.close()
     results = {}
     for i, name in enumerate(names):

@@ -24,7 +24,6 @@ import csv
 import json
 import platform
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +32,7 @@ import controllers as ctl
 
 from .config import BalanceConfig, side_name
 from .episodes import EpisodeSpec
+from .parallel import map_tasks
 from .rollout import run_batch
 from .suites import THESIS_SIGMAS, make_suite
 
@@ -199,16 +199,7 @@ def reproduce_thesis(
             _plot_trace(trace, f"{name}, {suite_name} (2 mm CoM, 3 mm ZMP from 2360 ms)", out / f"fig_{suite_name}_{name}.png")
         bar.update(1)
     t_det = time.perf_counter() - t0
-    results = []
-    if workers > 1:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for r in pool.map(random_successes, tasks):
-                results.append(r)
-                bar.update(1)
-    else:
-        for task in tasks:
-            results.append(random_successes(task))
-            bar.update(1)
+    results = map_tasks(random_successes, tasks, workers, bar)
     bar.close()
     counts = {name: {} for name in PLANNERS}
     sweep_rows = []

@@ -131,3 +131,16 @@ def test_cli_evaluate_on_the_bullet_backend(tmp_path):
     assert proc.returncode == 0, proc.stderr
     data = json.loads((tmp_path / "summary.json").read_text())
     assert data["suite"]["backend"] == "bullet" and data["controllers"]["thesis"]["episodes"] == 2
+
+
+def test_evaluate_uses_the_given_config_in_every_worker():
+    from nao_balance_env.rollout import run_batch
+
+    cfg = BalanceConfig(step_limit_sagittal=0.04)
+    suite = make_suite("push-sagittal", seed=2, episodes=10)
+    direct = run_batch(controllers.make("urata", cfg), cfg, suite.specs, suite.n_cycles)
+    for workers in (1, 2):
+        res = evaluate(["urata"], suite, config=cfg, workers=workers)["urata"]["episodes"]
+        assert np.array_equal(res["success"], direct.success) and np.array_equal(res["energy"], direct.energy)
+    default = evaluate(["urata"], suite)["urata"]["episodes"]
+    assert not np.array_equal(default["energy"], direct.energy)
