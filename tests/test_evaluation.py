@@ -144,3 +144,14 @@ def test_evaluate_uses_the_given_config_in_every_worker():
         assert np.array_equal(res["success"], direct.success) and np.array_equal(res["energy"], direct.energy)
     default = evaluate(["urata"], suite)["urata"]["episodes"]
     assert not np.array_equal(default["energy"], direct.energy)
+
+
+def test_sac_residual_trains_and_reloads(tmp_path):
+    out = tmp_path / "sac"
+    meta = train("urata", out, algo="sac", timesteps=1200, n_envs=1, seed=3)
+    assert meta["algo"] == "sac" and meta["steps"] >= 1200
+    policy = controllers.make(f"residual:{out}", BalanceConfig())
+    env = gym.make("NaoBalanceLIPM-v0")
+    obs, _ = env.reset(seed=2)
+    actions, _ = policy.predict(np.stack([obs, obs]))
+    assert actions.shape == (2, 5) and np.array_equal(actions[0], actions[1])
