@@ -9,7 +9,7 @@ from __future__ import annotations
 import gymnasium as gym
 
 from .config import LEFT, RIGHT, BalanceConfig
-from .episodes import BallHit, EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push, StateError
+from .episodes import BallHit, EpisodeFormatError, EpisodeSpec, GaussianStateErrors, ModelVariation, Push, StateError
 
 __all__ = [
     "BalanceConfig",
@@ -19,6 +19,7 @@ __all__ = [
     "GaussianStateErrors",
     "Push",
     "BallHit",
+    "ModelVariation",
     "LEFT",
     "RIGHT",
     "LIPM_ENV_ID",

@@ -13,8 +13,10 @@ each env step is one 10 ms control cycle of its walking engine.
 * Termination: a fall (torso below ``fall_height`` or tilted more than ``fall_tilt``); ``info``
   reports the fall reason, the measured ZMP margin, and the push applied this cycle.
 * Disturbances: the :class:`~nao_balance_env.episodes.EpisodeSpec` pushes, applied to the torso
-  from the cycle in which they start, re-applied at every physics substep. State errors of the
-  point-mass protocols do not apply to a multibody robot and are rejected.
+  from the cycle in which they start, re-applied at every physics substep; ball hits; a
+  :class:`~nao_balance_env.episodes.ModelVariation` (link masses, ground friction, motor
+  strength, seeded sensor noise; ``disturbance_params={"model": True}`` draws one per episode).
+  State errors of the point-mass protocols do not apply to a multibody robot and are rejected.
 * Rendering: ``render_mode="rgb_array"`` gives ``(H, W, 3)`` uint8 frames from PyBullet's
   TinyRenderer (no display needed), a camera following the torso.
 * Reset is a full ``resetSimulation`` and reload, so replays are exact. The robot starts at a
@@ -28,7 +30,7 @@ fields; its ``dt``, ``com_height`` and ``gravity`` must equal the BalanceConfig'
 from __future__ import annotations
 
 import math
-from dataclasses import fields
+from dataclasses import fields, replace
 
 import gymnasium as gym
 import numpy as np
@@ -136,6 +138,18 @@ class NaoBalanceEnv(BalanceEnv):
         c = self.config
         if self.backend is None:
             self.backend = NaoBulletBackend(self.bullet_config)
+        mv = spec.model
+        if mv is not None:  # per-episode model and sensors, on top of the env's BulletConfig
+            self.backend.config = replace(
+                self.bullet_config,
+                ground_friction=mv.ground_friction,
+                effort_scale=self.bullet_config.effort_scale * mv.effort_scale,
+                com_noise=mv.com_noise,
+                com_vel_noise=mv.com_vel_noise,
+                zmp_noise=mv.zmp_noise,
+            )
+        else:
+            self.backend.config = self.bullet_config
         side = c.initial_side
         support = np.array([0.0, -0.05 if side != LEFT else 0.05])
         x0 = periodic_initial_state(c).copy()
@@ -144,7 +158,11 @@ class NaoBalanceEnv(BalanceEnv):
         from .gait import nominal_landing
 
         previous = support - nominal_landing(c, -side)
-        self.backend.reset(support_side=side, lipm_state=x0, support_foot=tuple(support), swing_foot=tuple(previous))
+        rng = None if mv is None else np.random.default_rng(mv.noise_seed)
+        self.backend.reset(support_side=side, lipm_state=x0, support_foot=tuple(support), swing_foot=tuple(previous),
+                           rng=rng)  # fmt: skip
+        if mv is not None and (mv.link_mass_scale != 1.0 or mv.torso_mass_scale != 1.0):
+            self._scale_masses(mv.link_mass_scale, mv.torso_mass_scale)
         self.gait.reset(1, foot=support[None, :])
         self._pushes = sorted(spec.pushes, key=lambda p: p.start)
         self._balls = self._plan_balls(spec.balls, support)
@@ -305,6 +323,19 @@ class NaoBalanceEnv(BalanceEnv):
             for cp in p.getContactPoints(bodyA=body, bodyB=be.robot, physicsClientId=be.client):
                 total += cp[9]
         return total
+
+    def _scale_masses(self, links: float, torso: float) -> None:
+        """Scale masses and inertias of the simulated body (the engine's model keeps the nominal)."""
+        import pybullet as p
+
+        be = self.backend
+        cid = be.client
+        for link in range(-1, p.getNumJoints(be.robot, physicsClientId=cid)):
+            info = p.getDynamicsInfo(be.robot, link, physicsClientId=cid)
+            k = torso if link == -1 else links
+            if info[0] > 0:
+                p.changeDynamics(be.robot, link, mass=info[0] * k, localInertiaDiagonal=[v * k for v in info[2]],
+                                 physicsClientId=cid)  # fmt: skip
 
     def _fall_reason(self) -> str:
         be = self.backend

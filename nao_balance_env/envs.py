@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import fields
+from dataclasses import fields, replace
 from typing import Any
 
 import gymnasium as gym
@@ -30,7 +30,7 @@ import numpy as np
 
 from .backends.lipm import LipmBatch
 from .config import BalanceConfig
-from .episodes import EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push
+from .episodes import EpisodeFormatError, EpisodeSpec, GaussianStateErrors, ModelVariation, Push
 from .gait_state import validate_actions
 from .layout import ACTION_NAMES
 
@@ -58,7 +58,41 @@ def sample_episode(kind: str, rng: np.random.Generator, config: BalanceConfig, *
       magnitude uniform in ``push_force`` N (default (0, 30)).
     * ``"gaussian"`` — Gaussian CoM-position and ZMP errors of ``sigma`` m (default 0.003) at every
       cycle of a ``window`` s (default 1.5) starting at ``start`` s (default 2.36), with a drawn seed.
+
+    ``model=True`` (or a dict of ranges) adds a :class:`ModelVariation` drawn by
+    :func:`sample_model_variation` (multibody backends only).
     """
+    spec = _sample_disturbance(kind, rng, config, **{k: v for k, v in params.items() if k != "model"})
+    if params.get("model"):
+        spec = replace(spec, model=sample_model_variation(rng, params["model"]))
+    return spec
+
+
+MODEL_RANGES = {
+    "link_mass_scale": (0.9, 1.1),
+    "torso_mass_scale": (0.9, 1.1),
+    "ground_friction": (0.6, 1.0),
+    "effort_scale": (0.8, 1.0),
+    "com_noise": (0.0, 0.002),
+    "com_vel_noise": (0.0, 0.01),
+    "zmp_noise": (0.0, 0.005),
+}
+"""Default uniform ranges of :func:`sample_model_variation` (scales; friction; m, m/s, m)."""
+
+
+def sample_model_variation(rng: np.random.Generator, ranges=True) -> ModelVariation:
+    """A :class:`ModelVariation` drawn uniformly from ``ranges`` (``True``: :data:`MODEL_RANGES`)."""
+    r = dict(MODEL_RANGES)
+    if isinstance(ranges, dict):
+        unknown = sorted(set(ranges) - set(r))
+        if unknown:
+            raise ValueError(f"unknown model-variation range(s) {unknown}; known: {sorted(r)}")
+        r.update(ranges)
+    values = {k: float(rng.uniform(*r[k])) for k in MODEL_RANGES}
+    return ModelVariation(**values, noise_seed=int(rng.integers(0, 2**31 - 1)))
+
+
+def _sample_disturbance(kind: str, rng: np.random.Generator, config: BalanceConfig, **params) -> EpisodeSpec:
     if kind == "none":
         return EpisodeSpec()
     if kind == "random-push":

@@ -19,6 +19,8 @@ Disturbance kinds (SI units):
   ``force * duration`` (N s). ``height`` (m above ground) is used by multibody backends.
 * :class:`BallHit` — the thesis's real experiment (Sec. 5.2) in simulation: a ball on a string
   released so that it swings into the robot; multibody backends only.
+* :class:`ModelVariation` — model randomisation (link masses, ground friction, motor strength)
+  and seeded sensor noise of one episode; multibody backends only.
 
 Specs serialise to and from JSON (:meth:`EpisodeSpec.to_json`, :meth:`EpisodeSpec.from_json`);
 malformed input raises :class:`EpisodeFormatError` naming the offending field and value.
@@ -38,6 +40,7 @@ __all__ = [
     "GaussianStateErrors",
     "Push",
     "BallHit",
+    "ModelVariation",
     "EpisodeSpec",
 ]
 
@@ -243,6 +246,38 @@ class BallHit:
         return math.sqrt(inertia / (gravity * self.string_length)) * float(ellipk(math.sin(theta0 / 2) ** 2))
 
 
+@dataclass(frozen=True)
+class ModelVariation:
+    """Model randomisation and sensor noise of one episode (multibody backends).
+
+    Attributes:
+        link_mass_scale: factor on every link's mass and inertia except the torso's.
+        torso_mass_scale: factor on the torso's mass and inertia.
+        ground_friction: lateral friction coefficient of the ground.
+        effort_scale: factor on the motors' effort (torque) limits.
+        com_noise, com_vel_noise, zmp_noise: standard deviations of Gaussian noise on the
+            measured CoM (m), CoM velocity (m/s) and centre of pressure (m).
+        noise_seed: seed of the noise generator (part of the spec, so the noise is replayed).
+    """
+
+    link_mass_scale: float = 1.0
+    torso_mass_scale: float = 1.0
+    ground_friction: float = 1.0
+    effort_scale: float = 1.0
+    com_noise: float = 0.0
+    com_vel_noise: float = 0.0
+    zmp_noise: float = 0.0
+    noise_seed: int = 0
+
+    def __post_init__(self) -> None:
+        owner = "ModelVariation"
+        for name in ("link_mass_scale", "torso_mass_scale", "ground_friction", "effort_scale"):
+            object.__setattr__(self, name, _number(owner, name, getattr(self, name), minimum=0.0, strict=True))
+        for name in ("com_noise", "com_vel_noise", "zmp_noise"):
+            object.__setattr__(self, name, _number(owner, name, getattr(self, name), minimum=0.0))
+        object.__setattr__(self, "noise_seed", _integer(owner, "noise_seed", self.noise_seed))
+
+
 _KINDS = {"state_errors": StateError, "gaussian_errors": GaussianStateErrors, "pushes": Push, "balls": BallHit}
 
 
@@ -255,6 +290,7 @@ class EpisodeSpec:
         gaussian_errors: windows of :class:`GaussianStateErrors`.
         pushes: :class:`Push` es.
         balls: :class:`BallHit` s (multibody backends).
+        model: a :class:`ModelVariation` or ``None`` (nominal model, noise-free; multibody backends).
         duration: episode length (s) a suite intends (``None``: the env's time limit decides).
         label: free-form tag (suite name, sigma, ...), carried along for reporting.
     """
@@ -263,6 +299,7 @@ class EpisodeSpec:
     gaussian_errors: tuple[GaussianStateErrors, ...] = ()
     pushes: tuple[Push, ...] = ()
     balls: tuple[BallHit, ...] = ()
+    model: ModelVariation | None = None
     duration: float | None = None
     label: str = ""
 
@@ -278,6 +315,8 @@ class EpisodeSpec:
                         f"EpisodeSpec.{name} entries must be {kind.__name__}, got {item!r}"
                     )
             object.__setattr__(self, name, items)
+        if self.model is not None and not isinstance(self.model, ModelVariation):
+            raise EpisodeFormatError(f"EpisodeSpec.model must be a ModelVariation or None, got {self.model!r}")
         if self.duration is not None:
             object.__setattr__(
                 self, "duration", _number("EpisodeSpec", "duration", self.duration, minimum=0.0, strict=True)
@@ -365,6 +404,15 @@ class EpisodeSpec:
                 except TypeError as exc:
                     raise EpisodeFormatError(f"EpisodeSpec.{name}[{i}] = {entry!r}: {exc}") from None
             kwargs[name] = tuple(items)
+        model = data.get("model")
+        if model is not None:
+            if not isinstance(model, dict):
+                raise EpisodeFormatError(f"EpisodeSpec.model must be an object or null, got {model!r}")
+            allowed = {f.name for f in fields(ModelVariation)}
+            bad = sorted(set(model) - allowed)
+            if bad:
+                raise EpisodeFormatError(f"unknown field(s) {bad} in EpisodeSpec.model; known: {sorted(allowed)}")
+            kwargs["model"] = ModelVariation(**model)
         if "duration" in data:
             kwargs["duration"] = data["duration"]
         if "label" in data:

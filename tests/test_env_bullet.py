@@ -194,3 +194,34 @@ def test_ball_suites_and_lipm_rejects_balls():
         assert all(2.5 <= s.balls[0].time < 3.0 for s in suite.specs)
     with pytest.raises(ValueError, match="multibody"):
         LipmBatch(nao_balance_env.BalanceConfig()).reset(make_suite("ball-lateral", seed=0).specs)
+
+
+def test_model_variation_is_applied_replayed_and_drawn_from_the_seed():
+    from nao_balance_env import ModelVariation
+
+    env = gym.make("NaoBalance-v0")
+    ctl = controllers.make("nominal", env)
+    mv = ModelVariation(link_mass_scale=1.1, torso_mass_scale=0.9, ground_friction=0.7, effort_scale=0.9,
+                        com_noise=0.001, zmp_noise=0.002, noise_seed=5)  # fmt: skip
+    spec = EpisodeSpec(model=mv)
+    a, _ = _run(env, ctl, 30, options={"episode": spec})
+    be = env.unwrapped.backend
+    masses = [p.getDynamicsInfo(be.robot, j, physicsClientId=be.client)[0] for j in range(-1, p.getNumJoints(be.robot, physicsClientId=be.client))]
+    assert masses[0] == pytest.approx(0.9 * 1.0496, rel=1e-3)  # torso (H25 data: 1.0496 kg)
+    assert p.getDynamicsInfo(be.ground, -1, physicsClientId=be.client)[1] == pytest.approx(0.7)
+    b, _ = _run(env, ctl, 30, options={"episode": spec})
+    assert a.tobytes() == b.tobytes()  # noise replayed from the spec's seed
+    c, _ = _run(env, ctl, 30, options={"episode": EpisodeSpec(model=ModelVariation(com_noise=0.001, zmp_noise=0.002, noise_seed=6))})
+    assert a.tobytes() != c.tobytes()
+    nominal, _ = _run(env, ctl, 30, options={"episode": EpisodeSpec()})
+    be = env.unwrapped.backend
+    assert p.getDynamicsInfo(be.robot, -1, physicsClientId=be.client)[0] == pytest.approx(1.0496, rel=1e-3)
+    env.close()
+    drawn = gym.make("NaoBalance-v0", disturbance="random-push", disturbance_params={"model": True})
+    drawn.reset(seed=3)
+    m1 = drawn.unwrapped.episode.model
+    drawn.reset(seed=3)
+    assert m1 is not None and drawn.unwrapped.episode.model == m1 and 0.8 <= m1.effort_scale <= 1.0
+    drawn.close()
+    with pytest.raises(ValueError, match="multibody"):
+        gym.make("NaoBalanceLIPM-v0", disturbance="random-push", disturbance_params={"model": True}).reset(seed=0)

@@ -5,7 +5,15 @@ import json
 import numpy as np
 import pytest
 
-from nao_balance_env import BallHit, EpisodeFormatError, EpisodeSpec, GaussianStateErrors, Push, StateError
+from nao_balance_env import (
+    BallHit,
+    EpisodeFormatError,
+    EpisodeSpec,
+    GaussianStateErrors,
+    ModelVariation,
+    Push,
+    StateError,
+)
 
 
 def _spec():
@@ -14,6 +22,7 @@ def _spec():
         gaussian_errors=(GaussianStateErrors(10, 5, sigma_com=0.001, sigma_zmp=0.002, seed=7),),
         pushes=(Push(1.005, 0.1, (20.0, -5.0), height=0.3),),
         balls=(BallHit(2.5, 3.14159, contact_height=0.32),),
+        model=ModelVariation(link_mass_scale=1.05, com_noise=0.001, noise_seed=9),
         duration=5.0,
         label="x",
     )
@@ -64,6 +73,9 @@ def test_gaussian_is_deterministic_and_scaled():
         ('{"format_version": 99}', "format_version"),
         ('{"duration": "long"}', "duration"),
         ('{"balls": [{"time": 2.0, "direction": 0, "drop_height": 0.7}]}', "drop_height"),
+        ('{"model": {"effort_scale": -1}}', "effort_scale"),
+        ('{"model": {"wind": 1}}', "wind"),
+        ('{"model": [1]}', "model"),
         ('{"balls": [{"time": 2.0, "direction": 0, "contact_height": 0.05}]}', "contact_height"),
     ],
 )

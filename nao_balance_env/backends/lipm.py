@@ -177,9 +177,9 @@ class LipmBatch:
         for i, s in enumerate(specs):
             if not isinstance(s, EpisodeSpec):
                 raise TypeError(f"specs[{i}] must be an EpisodeSpec, got {type(s).__name__}")
-            if s.balls:
+            if s.balls or s.model is not None:
                 raise ValueError(
-                    f"specs[{i}] has {len(s.balls)} BallHit(s): ball hits need a multibody backend (NaoBalance-v0)"
+                    f"specs[{i}] has ball hits or a model variation: they need a multibody backend (NaoBalance-v0)"
                 )
         c = self.config
         n = len(specs)
