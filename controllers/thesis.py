@@ -64,6 +64,10 @@ class ThesisController(Controller):
         alpha: weight of the ZMP rates (s^2/m^2), >= 0.
         beta: weight of the landing change (1/m^2), >= 0; ``alpha + beta > 0``.
         penalty: cost added per violated constraint class (dimensionless, like ``J2``).
+        landing_limits: ``"penalty"`` (default, as ``DESIGN.md`` §3 asks: a candidate whose
+            landing breaks a step limit is penalised, and the chosen landing is clipped) or
+            ``"clamp"`` (the exact box-constrained minimiser: the landing on the bound and ``u'``
+            absorbing the rest of the residual; then only the polygon is penalised).
     """
 
     name = "thesis"

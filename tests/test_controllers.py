@@ -207,3 +207,23 @@ def test_single_observation_shape():
     sim.reset([EpisodeSpec()])
     a, state = controllers.make("thesis", CFG).predict(sim.observe()[0])
     assert a.shape == (5,) and a.dtype == np.float32 and state is None
+
+
+def test_clamped_landing_is_exact_and_nondivergent():
+    """landing_limits='clamp': landing on the bound, u' alone absorbs the residual (KKT with m fixed)."""
+    rng = np.random.default_rng(11)
+    sit = _situation(rng, n=30, s=12)
+    sit.landing_lo[:] = sit.landing_nominal - 0.002
+    sit.landing_hi[:] = sit.landing_nominal + 0.002
+    ctl = controllers.ThesisController(CFG, landing_limits="clamp")
+    sol = ctl.solve(sit, np.full((30, 1), 12))
+    land = sol["landing"][:, 0]
+    assert np.all(land >= sit.landing_lo - 1e-15) and np.all(land <= sit.landing_hi + 1e-15)
+    bound = np.any((land == sit.landing_lo) | (land == sit.landing_hi), axis=1)
+    assert bound.sum() > 10  # the random states push most landings onto a bound
+    res = ctl.sums.residual(sit.x, sit.p_ref, sol["kappa"][:, 0], np.full((30, 1), 12), land, sit.offsets)
+    assert np.max(np.abs(res)) < 1e-12
+    # with the landing fixed the minimum-norm rate profile is the closed form's: compare J2
+    a2 = ctl.sums.h_p(np.array(12))
+    j2 = ctl.alpha * sol["kappa"][:, 0] ** 2 * a2 + ctl.beta * (land - sit.landing_nominal) ** 2
+    np.testing.assert_allclose(sol["J2"][:, 0], j2, rtol=1e-10)
