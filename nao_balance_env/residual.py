@@ -52,7 +52,7 @@ ENV_IDS = {"lipm": "NaoBalanceLIPM-v0", "bullet": "NaoBalance-v0"}
 
 
 def _make_env(base: str, rank: int, seed: int, scale, include_base_action: bool, episode_steps: int,
-              backend: str = "lipm"):  # fmt: skip
+              backend: str = "lipm", residual_penalty: float = 0.0):  # fmt: skip
     def thunk():
         import gymnasium as gym
         import torch
@@ -63,7 +63,8 @@ def _make_env(base: str, rank: int, seed: int, scale, include_base_action: bool,
         torch.set_num_threads(1)
         env = gym.make(ENV_IDS[backend], disturbance="random-push", disturbance_params=TRAIN_PUSH,
                        max_episode_steps=episode_steps)  # fmt: skip
-        env = ResidualWrapper(env, base, scale=scale, include_base_action=include_base_action)
+        env = ResidualWrapper(env, base, scale=scale, include_base_action=include_base_action,
+                              residual_penalty=residual_penalty)  # fmt: skip
         env = Monitor(env)
         env.reset(seed=seed + rank)
         return env
@@ -84,6 +85,7 @@ def train(
     scale=DEFAULT_RESIDUAL_SCALE,
     include_base_action: bool = True,
     episode_steps: int = 300,
+    residual_penalty: float = 0.1,
     verbose: int = 0,
 ) -> dict:
     """Train (or resume) a residual on top of ``base``; returns steps, wall time and steps/s."""
@@ -107,7 +109,8 @@ def train(
     torch.set_num_threads(1)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    thunks = [_make_env(base, i, seed, tuple(scale), include_base_action, episode_steps, backend) for i in range(n_envs)]
+    thunks = [_make_env(base, i, seed, tuple(scale), include_base_action, episode_steps, backend, residual_penalty)
+              for i in range(n_envs)]  # fmt: skip
     venv = SubprocVecEnv(thunks) if n_envs > 1 else DummyVecEnv(thunks)
     cls = PPO if algo == "ppo" else SAC
     done_before = 0
@@ -138,6 +141,7 @@ def train(
         "backend": backend,
         "scale": [float(v) for v in scale],
         "include_base_action": bool(include_base_action),
+        "residual_penalty": residual_penalty,
         "seed": seed,
         "total_timesteps": int(model.num_timesteps),
         "n_envs": n_envs,

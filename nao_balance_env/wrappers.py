@@ -45,9 +45,12 @@ class ResidualWrapper(gym.Wrapper):
         base: controller name (``controllers.make``) or a controller instance.
         scale: physical size of a unit residual per action entry (5 numbers).
         include_base_action: append the base action to the observation.
+        residual_penalty: reward term ``-residual_penalty * |r|^2`` (``info["reward_terms"]
+            ["residual"]``), which keeps the policy on its base unless a deviation pays.
     """
 
-    def __init__(self, env: gym.Env, base="thesis", scale=DEFAULT_RESIDUAL_SCALE, include_base_action: bool = True):
+    def __init__(self, env: gym.Env, base="thesis", scale=DEFAULT_RESIDUAL_SCALE, include_base_action: bool = True,
+                 residual_penalty: float = 0.0):  # fmt: skip
         super().__init__(env)
         import controllers
 
@@ -58,6 +61,9 @@ class ResidualWrapper(gym.Wrapper):
             raise ValueError(f"scale must be 5 finite non-negative numbers, got {scale!r}")
         self.scale = scale
         self.include_base_action = bool(include_base_action)
+        if not (np.isfinite(residual_penalty) and residual_penalty >= 0):
+            raise ValueError(f"residual_penalty must be finite and >= 0, got {residual_penalty!r}")
+        self.residual_penalty = float(residual_penalty)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (5,), np.float32)
         dim = env.observation_space.shape[0] + (5 if include_base_action else 0)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)
@@ -86,6 +92,10 @@ class ResidualWrapper(gym.Wrapper):
         action = compose_action(self._base_action, r, self.scale, space.low, space.high)
         obs, reward, terminated, truncated, info = self.env.step(action)
         info = dict(info)
+        if self.residual_penalty:
+            term = -self.residual_penalty * float(np.sum(np.clip(r, -1.0, 1.0) ** 2))
+            info["reward_terms"] = {**info.get("reward_terms", {}), "residual": term}
+            reward = float(reward) + term
         info["base_action"] = np.asarray(self._base_action, dtype=np.float32)
         info["residual_action"] = r.astype(np.float32)
         return self._augment(obs), reward, terminated, truncated, info

@@ -70,6 +70,11 @@ def test_residual_wrapper_composes_and_checks():
     _, _, _, _, info = env.step(np.array([1, 0, 0, 0, 0], np.float32))
     assert info["base_action"][0] == base[0]
     assert info["zmp_rate_applied"][0] == pytest.approx(base[0] + 0.2, abs=1e-5)  # base + 0.2 m/s x residual
+    penalised = ResidualWrapper(gym.make("NaoBalanceLIPM-v0"), "thesis", residual_penalty=0.5)
+    penalised.reset(seed=0)
+    _, reward, _, _, info = penalised.step(np.array([1, 0, 0, 0, 0.5], np.float32))
+    assert info["reward_terms"]["residual"] == pytest.approx(-0.5 * 1.25)
+    assert reward == pytest.approx(sum(info["reward_terms"].values()))
     with pytest.raises(ValueError, match="finite"):
         env.step(np.array([np.nan, 0, 0, 0, 0]))
     with pytest.raises(ValueError, match="shape"):
