@@ -85,7 +85,7 @@ def train(
     scale=DEFAULT_RESIDUAL_SCALE,
     include_base_action: bool = True,
     episode_steps: int = 300,
-    residual_penalty: float = 0.1,
+    residual_penalty: float = 0.0,
     verbose: int = 0,
 ) -> dict:
     """Train (or resume) a residual on top of ``base``; returns steps, wall time and steps/s."""
