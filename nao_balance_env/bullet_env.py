@@ -39,7 +39,7 @@ from .backends.bullet.engine import BulletConfig, NaoBulletBackend
 from .backends.lipm import periodic_initial_state
 from .config import LEFT, BalanceConfig
 from .envs import BalanceEnv
-from .gait import polygon_margin
+from .gait import nominal_landing, polygon_margin
 from .gait_state import GaitTracker
 
 __all__ = ["NaoBalanceEnv", "PROPRIOCEPTION_NAMES"]
@@ -155,8 +155,6 @@ class NaoBalanceEnv(BalanceEnv):
         x0 = periodic_initial_state(c).copy()
         x0[:, 0] += support
         x0[:, 2] += support
-        from .gait import nominal_landing
-
         previous = support - nominal_landing(c, -side)
         rng = None if mv is None else np.random.default_rng(mv.noise_seed)
         self.backend.reset(support_side=side, lipm_state=x0, support_foot=tuple(support), swing_foot=tuple(previous),
@@ -338,12 +336,10 @@ class NaoBalanceEnv(BalanceEnv):
                                  physicsClientId=cid)  # fmt: skip
 
     def _fall_reason(self) -> str:
-        be = self.backend
-        pos, quat = be.torso_pose
-        roll, pitch = _tilt(quat)
-        if pos[2] < self.bullet_config.fall_height:
+        # the backend's fall detector: torso below fall_height, or tilted beyond fall_tilt
+        if self.backend.torso_pose[0][2] < self.bullet_config.fall_height:
             return "torso_too_low"
-        return "torso_too_tilted" if max(abs(roll), abs(pitch)) > 0 else "fall"
+        return "torso_too_tilted"
 
     def _observe(self) -> np.ndarray:
         be = self.backend

@@ -84,6 +84,18 @@ def _check_backend(backend: str) -> str | None:
     return None
 
 
+def _controller_problem(name: str) -> str | None:
+    """Why ``name`` is not a usable controller (a ``controllers.make`` name or ``residual:DIR``)."""
+    if name.startswith("residual:"):
+        path = Path(name[len("residual:") :])
+        if not (path / "residual.json").is_file() or not (path / "model.zip").is_file():
+            return f"cannot read a trained residual at {str(path)!r} (need residual.json and model.zip)"
+        return None
+    if name not in controllers.CONTROLLERS:
+        return f"unknown controller {name!r}; known controllers: {sorted(controllers.CONTROLLERS)} or residual:DIR"
+    return None
+
+
 def _evaluate(args) -> int:
     from .config import BalanceConfig
     from .evaluation import evaluate, markdown_table, max_survivable_impulse, plot_impulses, write_outputs
@@ -97,12 +109,9 @@ def _evaluate(args) -> int:
     if not names:
         return _fail("--controllers is empty")
     for n in names:
-        if n.startswith("residual:"):
-            path = Path(n[len("residual:") :])
-            if not (path / "residual.json").is_file() or not (path / "model.zip").is_file():
-                return _fail(f"cannot read a trained residual at {str(path)!r} (need residual.json and model.zip)")
-        elif n not in controllers.CONTROLLERS:
-            return _fail(f"unknown controller {n!r}; known controllers: {sorted(controllers.CONTROLLERS)} or residual:DIR")
+        problem = _controller_problem(n)
+        if problem:
+            return _fail(problem)
     if args.reference is not None and args.reference not in names:
         return _fail(f"--reference {args.reference!r} is not among --controllers {names}")
     if args.episodes is None:
@@ -182,8 +191,9 @@ def _video(args) -> int:
     from .episodes import EpisodeSpec, Push
     from .video import record_episode
 
-    if args.controller not in controllers.CONTROLLERS and not args.controller.startswith("residual:"):
-        return _fail(f"unknown controller {args.controller!r}; known controllers: {sorted(controllers.CONTROLLERS)}")
+    problem = _controller_problem(args.controller)
+    if problem:
+        return _fail(problem)
     if not args.seconds > 0:
         return _fail(f"--seconds must be positive, got {args.seconds}")
     spec = EpisodeSpec(pushes=(Push(1.0, 0.1, tuple(args.push)),))

@@ -97,6 +97,10 @@ class GaitTracker:
         """(n, 2) nominal landing of the current step, support-foot frame (m)."""
         return self.by_side(self._nominal, self.side).copy()
 
+    def nominal_landing_for(self, side: int) -> np.ndarray:
+        """(2,) nominal landing (m, support frame) of a step supported by ``side``."""
+        return self._nominal[int(side)].copy()
+
     def landing_bounds(self) -> np.ndarray:
         """(n, 2 planes, 2) landing limits ``[lo, hi]`` of the current step (m)."""
         return self.by_side(self._limits, self.side)

@@ -97,7 +97,7 @@ def run_batch(
         for i in np.flatnonzero(res.touchdown):
             duration = sim.time - step_start[i]
             step_start[i] = sim.time
-            nominal = sim.gait._nominal[int(side_before[i])]
+            nominal = sim.gait.nominal_landing_for(side_before[i])
             land = res.landing[i]
             if alive[i] or newly[i]:
                 land_adj[i] += bool(np.max(np.abs(land - nominal)) > 1e-4)
