@@ -67,6 +67,10 @@ class Situation:
         remaining_lo, remaining_hi: (n,) allowed remaining cycles.
         polygon_lo, polygon_hi: (n, 2) support polygon bounds.
         step_cycles: (n,) nominal duration of the following steps (cycles).
+        linear: optional (n, 2, 10 + n_following) ``[c, c_dot, p, p_ref, landing_nominal,
+            offsets, landing, polygon_lo, landing_lo, polygon_hi, landing_hi]`` per plane in one
+            array, the variables of the planners' linear sums (what :meth:`Controller.decode`
+            provides; None when a Situation is built by hand).
     """
 
     x: np.ndarray
@@ -84,6 +88,7 @@ class Situation:
     polygon_lo: np.ndarray
     polygon_hi: np.ndarray
     step_cycles: np.ndarray
+    linear: np.ndarray | None = None
 
     @property
     def polygon_centre(self) -> np.ndarray:
@@ -123,10 +128,18 @@ class Controller:
         self.sums = ReferenceSums(self.gains, config.step_cycles)
         self.action_names = ACTION_NAMES
         ix = self.index
-        self._x_cols = np.concatenate([ix.com, ix.com_vel, ix.zmp])
-        self._time_cols = np.array(
-            [ix.step_elapsed, ix.step_remaining, ix.step_remaining_min, ix.step_remaining_max, ix.step_duration_nominal]
-        )
+        # per plane: [c, c_dot, p, p_ref, m_nom, F_1..F_nf, landing, polygon lo, landing lo,
+        # polygon hi, landing hi] (Situation.linear)
+        self._planar_cols = np.column_stack(
+            [ix.com, ix.com_vel, ix.zmp, ix.zmp_ref, ix.landing_nominal, ix.following, ix.landing,
+             ix.polygon_min, ix.landing_min, ix.polygon_max, ix.landing_max]
+        )  # fmt: skip  # (2, 10 + n_following)
+        self._scalar_cols = np.array(
+            [ix.support_side, ix.step_elapsed, ix.step_remaining, ix.step_remaining_min, ix.step_remaining_max,
+             ix.step_duration_nominal]
+        )  # fmt: skip
+        self._scalar_scale = np.array([1.0] + [1.0 / config.dt] * 5)  # side, then times in cycles
+        self._scalar_min = np.array([-1, 0, 1, 1, 1, 0])  # remaining, remaining lo / hi >= 1 cycle
         self.last_info: dict[str, np.ndarray] = {}
 
     @classmethod
@@ -147,7 +160,7 @@ class Controller:
                 f"{type(self).__name__}.predict expects observations of shape (n_envs, {self.obs_dim}) "
                 f"or ({self.obs_dim},), got {np.shape(observation)}"
             )
-        if not np.isfinite(obs).all():
+        if not np.isfinite(obs.sum()) and not np.isfinite(obs).all():  # the sum is the cheap check
             env_i, col = np.argwhere(~np.isfinite(obs))[0]
             raise ValueError(
                 f"observation entry {self.obs_names[col]!r} of env {env_i} is {obs[env_i, col]!r}: "
@@ -171,28 +184,28 @@ class Controller:
 
     # ------------------------------------------------------------------ helpers
     def decode(self, obs: np.ndarray) -> Situation:
-        """Decode a float64 observation batch ``(n, obs_dim)``."""
-        ix = self.index
-        dt = self.config.dt
-        x = obs[:, self._x_cols].reshape(-1, 3, 2).swapaxes(1, 2)
-        times = np.rint(obs[:, self._time_cols] / dt).astype(np.int64)  # cycles
-        elapsed, remaining, remaining_lo, remaining_hi, step_cycles = times.T
+        """Decode a float64 observation batch ``(n, obs_dim)`` (two gathers; the fields are views)."""
+        planar = obs.take(self._planar_cols, axis=1)  # (n, 2, 10 + n_following), see __init__
+        scalars = np.rint(obs.take(self._scalar_cols, axis=1) * self._scalar_scale).astype(np.int64)
+        np.maximum(scalars, self._scalar_min, out=scalars)
+        nf = self.index.n_following
         return Situation(
-            x=x,
-            p_ref=obs[:, ix.zmp_ref],
-            side=np.rint(obs[:, ix.support_side]).astype(np.int64),
-            elapsed=elapsed,
-            remaining=np.maximum(remaining, 1),
-            landing=obs[:, ix.landing],
-            landing_nominal=obs[:, ix.landing_nominal],
-            offsets=obs[:, ix.following],
-            landing_lo=obs[:, ix.landing_min],
-            landing_hi=obs[:, ix.landing_max],
-            remaining_lo=np.maximum(remaining_lo, 1),
-            remaining_hi=np.maximum(remaining_hi, 1),
-            polygon_lo=obs[:, ix.polygon_min],
-            polygon_hi=obs[:, ix.polygon_max],
-            step_cycles=step_cycles,
+            x=planar[:, :, 0:3],
+            p_ref=planar[:, :, 3],
+            side=scalars[:, 0],
+            elapsed=scalars[:, 1],
+            remaining=scalars[:, 2],
+            landing=planar[:, :, 5 + nf],
+            landing_nominal=planar[:, :, 4],
+            offsets=planar[:, :, 5 : 5 + nf],
+            landing_lo=planar[:, :, 7 + nf],
+            landing_hi=planar[:, :, 9 + nf],
+            remaining_lo=scalars[:, 3],
+            remaining_hi=scalars[:, 4],
+            polygon_lo=planar[:, :, 6 + nf],
+            polygon_hi=planar[:, :, 8 + nf],
+            step_cycles=scalars[:, 5],
+            linear=planar,
         )
 
     def assemble(self, u: np.ndarray, landing: np.ndarray, remaining_cycles: np.ndarray) -> np.ndarray:

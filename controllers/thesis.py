@@ -24,8 +24,19 @@ current-step reference ZMP (4.23) outside the support polygon in either plane (s
 ``u'_j`` of a plane has one sign, (4.22) reduces to that point), or a landing outside the step
 limits / the no-crossing bound in either plane. The least-cost candidate wins even when every
 candidate is penalised (Sec. 4.3); its landing is then clipped to the limits before the preview
-law (3.8) turns the modified reference into the applied ``u(k)``. All candidates of all envs are
-evaluated at once with prefix sums (:class:`~nao_balance_env.planning.ReferenceSums`).
+law (3.8) turns the modified reference into the applied ``u(k)``.
+
+Implementation: all candidates of all envs are evaluated at once. With prefix sums of the gains
+(:class:`~nao_balance_env.planning.ReferenceSums`) every per-candidate quantity except ``J2`` —
+the landing, the preview law's ``u(k)`` on the candidate's plan, the residual ``r`` and the
+margins of (4.23) and of the step limits — is a linear function of the decoded observation row
+``z`` (:attr:`~controllers.base.Situation.linear`) whose coefficients depend on ``s'_c`` only.
+They are tabulated once per controller, so a decision is one stacked matmul
+``(2, width) @ (width, 7 S)`` per env over the grid ``s'_c = 1 .. step_cycles_max`` (``S``
+candidates, those outside the allowed range masked), plus ``J2 = alpha beta r^2 / D`` and an
+argmin: no Python loop over candidates or envs, and each env's numbers do not depend on the
+batch size. Measured (``python3 benchmarks/bench_lipm.py``): about 70 us per single-env
+decision and about 270 000 decisions/s for a batch of 1000.
 
 Choices where the thesis is silent: ``m_nom`` is the step's *nominal* landing (not the last
 modified one); the current-step reference starts at the env's ``zmp_ref`` (the ZMP the last
@@ -42,8 +53,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from nao_balance_env.lipm import dot3
-
 from .base import Controller, Situation
 
 __all__ = ["ThesisController", "THESIS_ALPHA", "THESIS_BETA"]
@@ -54,6 +63,11 @@ THESIS_BETA = 1000.0
 """Thesis Ch. 5 ``beta`` in SI units (1/m^2); 0.001 in mm units."""
 
 _TOL = 1e-12  # m: landing-limit tolerance for float32 observations
+
+# column of each decoded-observation entry in z = Situation.linear (per plane): the LIPM state
+# [c, c_dot, p], p_ref, m_nom, the n_following offsets, then (shifted by n_following) the planned
+# landing and the bounds, as Controller.decode lays them out
+_Z = {"p_ref": 3, "m_nom": 4, "landing": 5, "polygon_lo": 6, "landing_lo": 7, "polygon_hi": 8, "landing_hi": 9}
 
 
 class ThesisController(Controller):
@@ -86,59 +100,141 @@ class ThesisController(Controller):
         self.alpha = float(alpha)
         self.beta = float(beta)
         self.penalty = float(penalty)
-        self._offsets_k = np.arange(config.step_cycles_max)
-        self._poly_mid = np.array([sum(config.polygon_x), sum(config.polygon_y)]) / 2.0
-        self._poly_half = np.array([config.polygon_x[1] - config.polygon_x[0], config.polygon_y[1] - config.polygon_y[0]]) / 2.0
-        # per-candidate tables, row s: [kappa/r, (m_nom - m')/r, J2/r^2, (p_ref - last)/r,
-        # 1/|a|^2, dt sum_j a_j, P[s], P[N] - P[s], tail_1(s) .. tail_nf(s)]; with r the residual of the
-        # nominal plan, D = beta |a|^2 + alpha b^2: kappa = beta r / D, m' = m_nom - alpha b r / D,
-        # J2 = alpha beta r^2 / D, last = p_ref - kappa dt sum_j a_j
+        # Per-candidate tables over s = 0..N (row 0 is never a candidate). With the non-divergent
+        # residual of the nominal-landing, constant-ZMP plan
+        #   r(s) = C(A - B G_x) x + p_ref P[s] + m_nom (P[N] - P[s]) + sum_n F_n tail_n(s)
+        # and D = beta |a|^2 + alpha b^2:  kappa = r beta / D,  m' = m_nom - r alpha b / D,
+        # J2 = r^2 alpha beta / D,  last = p_ref - r beta (dt sum_j a_j) / D. All of these but J2
+        # are linear in the decoded observation row z (Situation.linear; _Z below), and so is
+        # the preview law (3.8) on the plan (ReferenceSums.law_table: terms in x, p_ref, m' and
+        # the offsets, plus kappa and m'), and so are the margins of (4.23) and of the step
+        # limits. Every per-candidate quantity but J2 is z . table[s]: one stacked matmul
+        # evaluates all candidates of all envs.
         rs = self.sums
+        nf = config.n_following
+        width = 10 + nf
         s_all = np.arange(rs.n + 1)
-        s_all[0] = 1  # row 0 is never a candidate
+        s_all[0] = 1
         b = rs.P[rs.n] - rs.P[s_all]
-        den = self.beta * rs.h_p(s_all) + self.alpha * b**2
-        tails = rs.tail_table(rs.P, config.n_following)
         a2 = rs.h_p(s_all)
-        self._tables = np.column_stack(
-            [self.beta / den, self.alpha * b / den, self.alpha * self.beta / den,
-             self.beta * rs.sum_a(s_all) / den, 1.0 / a2, rs.sum_a(s_all), rs.P[s_all], b, tails]
-        )  # fmt: skip
-        self._n_fixed = 6  # the columns from here on multiply [p_ref, m_nom, offsets]
-        self._tables.setflags(write=False)
+        den = self.beta * a2 + self.alpha * b**2
+        lin = np.zeros((rs.n + 1, width))
+        lin[:, 0:3] = self.gains.closed_loop_row
+        lin[:, _Z["p_ref"]] = rs.P[s_all]
+        lin[:, _Z["m_nom"]] = b
+        lin[:, 5 : 5 + nf] = rs.tail_table(rs.P, nf)
+        k_kappa = self.beta / den
+        k_land = self.alpha * b / den
+        k_last = self.beta * rs.sum_a(s_all) / den
+        law = rs.law_table(nf)[s_all]  # [-G_x (3), Q[s], -h_q(s), Q[N] - Q[s], tails of Q]
+        direct = np.zeros_like(lin)  # the law's terms in x, p_ref, m' (at m_nom) and F
+        direct[:, 0:4] = law[:, 0:4]
+        direct[:, _Z["m_nom"]] = law[:, 5]
+        direct[:, 5 : 5 + nf] = law[:, 6:]
 
-    def solve(self, sit: Situation, candidates: np.ndarray):
-        """Closed-form optimum per plane for candidate durations ``(n, K)``.
+        def e(name):
+            v = np.zeros(width)
+            v[_Z[name] + (nf if _Z[name] > 4 else 0)] = 1.0
+            return v
+
+        last = e("p_ref") - lin * k_last[:, None]
+        landing = e("m_nom") - lin * k_land[:, None]
+        tables = np.stack(
+            [last - e("polygon_lo"), landing - e("landing_lo"), e("polygon_hi") - last, e("landing_hi") - landing,
+             landing, direct + lin * (law[:, 4] * k_kappa - law[:, 5] * k_land)[:, None], lin],
+            axis=-1,
+        )  # fmt: skip  # (N+1, width, 7): _QUANTITIES
+        self._tables = tables
+        # per-s factors: kappa/r, J2/r^2, 1/|a|^2, b, dt sum a, law weights of kappa and of m'
+        self._factors = np.column_stack(
+            [k_kappa, self.alpha * self.beta / den, 1.0 / a2, b, rs.sum_a(s_all), law[:, 4], law[:, 5]]
+        )
+        # the fixed candidate grid s = 1 .. step_cycles_max shared by every env (invalid ones masked)
+        self._grid = np.arange(1, config.step_cycles_max + 1)
+        self._grid_tables = np.ascontiguousarray(
+            np.moveaxis(tables[self._grid], 0, -1).reshape(width, -1)
+        )  # (width, 7 S): quantity-major, candidate-minor
+        self._grid_factors = np.ascontiguousarray(self._factors[self._grid].T)  # (7, S)
+        # a margin below this is a violation: the landing limits get a float32 tolerance
+        self._threshold = np.array([0.0, -_TOL, 0.0, -_TOL])[:, None]
+        # +inf for the grid candidates outside [remaining_lo, remaining_hi], per (lo, hi)
+        lo_hi = np.arange(config.step_cycles_max + 1)
+        self._outside = np.where(
+            (self._grid < lo_hi[:, None, None]) | (self._grid > lo_hi[None, :, None]), np.inf, 0.0
+        )  # (S + 1, S + 1, S)
+        for t in (self._tables, self._factors, self._grid_tables, self._grid_factors, self._outside):
+            t.setflags(write=False)
+
+    # margins are >= 0 when satisfied: last ZMP - polygon lower bound, landing - its lower limit,
+    # polygon upper bound - last ZMP, upper limit - landing
+    _QUANTITIES = ("polygon_lo_margin", "landing_lo_margin", "polygon_hi_margin", "landing_hi_margin", "landing",
+                   "u", "r")  # fmt: skip
+
+    def solve(self, sit: Situation, candidates: np.ndarray | None = None):
+        """Closed-form optimum per plane for candidate durations ``(n, K)`` (cycles >= 1), or for
+        the whole grid ``s = 1 .. step_cycles_max`` if ``candidates`` is None (``K`` = that many).
 
         Returns a dict of ``(n, K, 2)`` arrays ``kappa`` (rate-profile scale, see
-        :mod:`nao_balance_env.planning`), ``landing`` (m), ``J2``, ``last_zmp`` (m) and ``r``
-        (the non-divergent residual of the nominal-landing, constant-ZMP plan, m).
+        :mod:`nao_balance_env.planning`), ``landing`` and ``landing_free`` (m; equal unless
+        ``landing_limits="clamp"``), ``J2``, ``last_zmp`` (m), ``u`` (the preview law's ZMP rate
+        on that plan, m/s), ``r`` (the non-divergent residual of the nominal-landing,
+        constant-ZMP plan, m) and the four constraint margins of ``_QUANTITIES`` (m).
         """
-        tab = self._tables[candidates]  # (n, K, 6 + n_following)
-        # r = C(A - B G_x) x + p_ref P[s] + m_nom (P[N] - P[s]) + sum_n F_n tail_n(s)
-        coef = np.concatenate(
-            [sit.p_ref[:, None, :], sit.landing_nominal[:, None, :], np.swapaxes(sit.offsets, 1, 2)], axis=1
-        )  # (n, 2 + n_following, 2)
-        k = self._n_fixed
-        # stacked matmul: one (K, 2 + n_f) @ (2 + n_f, 2) product per env, the same whatever the
+        q, j2, free, kappa = self._solve(sit, candidates)
+        sol = {key: np.swapaxes(q[:, :, i], 1, 2) for i, key in enumerate(self._QUANTITIES)}
+        sol["J2"] = np.swapaxes(j2, 1, 2)
+        sol["landing_free"] = np.swapaxes(free, 1, 2)
+        sol["kappa"] = np.swapaxes(kappa, 1, 2)
+        sol["last_zmp"] = np.swapaxes(q[:, :, 0] + sit.polygon_lo[:, :, None], 1, 2)
+        return sol
+
+    def _solve(self, sit: Situation, candidates):
+        """:meth:`solve` as ``(q, J2, landing_free, kappa)``: ``q`` is ``(n, 2, 7, K)``, quantities
+        in the order of ``_QUANTITIES``; the others are ``(n, 2, K)``."""
+        z = sit.linear
+        if z is None or z.shape[-1] != self._grid_tables.shape[0]:
+            z = np.concatenate(
+                [sit.x, sit.p_ref[:, :, None], sit.landing_nominal[:, :, None], sit.offsets, sit.landing[:, :, None],
+                 np.stack([sit.polygon_lo, sit.landing_lo, sit.polygon_hi, sit.landing_hi], axis=-1)], axis=-1,
+            )  # fmt: skip
+        n = z.shape[0]
+        # stacked matmul: one (2, width) @ (width, 7 K) product per env, the same whatever the
         # batch size (unlike a 2-D ``x @ v``, which BLAS blocks by the number of rows)
-        r = dot3(sit.x, self.gains.closed_loop_row)[:, None, :] + np.matmul(tab[..., k:], coef)
-        m_nom = sit.landing_nominal[:, None, :]
-        kappa = r * tab[..., 0:1]
-        landing = m_nom - r * tab[..., 1:2]
-        j2 = r * r * tab[..., 2:3]
-        free = landing
+        if candidates is None:
+            k = self._grid.size
+            q = np.matmul(z, self._grid_tables).reshape(n, 2, 7, k)
+            f = self._grid_factors  # (7, K)
+        else:
+            cand = np.asarray(candidates)
+            k = cand.shape[1]
+            tab = np.moveaxis(self._tables[cand], 1, -1)  # (n, width, 7, K)
+            q = np.matmul(z, tab.reshape(n, z.shape[2], 7 * k)).reshape(n, 2, 7, k)
+            f = np.moveaxis(self._factors[cand], -1, 0)[:, :, None, :]  # (7, n, 1, K)
+        r = q[:, :, 6]
+        j2 = r * r * f[1]
+        free = q[:, :, 4]
+        kappa = r * f[0]
         if self.landing_limits == "clamp":
             # J2 is convex in m'_c: where the free optimum breaks a bound, the bounded optimum has
             # m'_c on that bound and u' alone absorbs the rest of the non-divergent residual
-            landing = np.clip(free, sit.landing_lo[:, None, :], sit.landing_hi[:, None, :])
+            free = free.copy()
+            lo, hi = sit.landing_lo[:, :, None], sit.landing_hi[:, :, None]
+            landing = np.clip(free, lo, hi)
             at = landing != free
             if at.any():
-                r_fix = r + tab[..., 7:8] * (landing - m_nom)  # b m' + c_bar
-                kappa = np.where(at, r_fix * tab[..., 4:5], kappa)
-                j2 = np.where(at, self.alpha * r_fix * r_fix * tab[..., 4:5] + self.beta * (landing - m_nom) ** 2, j2)
-        last = sit.p_ref[:, None, :] - kappa * tab[..., 5:6]
-        return {"kappa": kappa, "landing": landing, "landing_free": free, "J2": j2, "last_zmp": last, "r": r}
+                m_nom = sit.landing_nominal[:, :, None]
+                r_fix = r + f[3] * (landing - m_nom)  # b m' + c_bar
+                kappa_fix = np.where(at, r_fix * f[2], kappa)
+                q[:, :, 5] += f[5] * (kappa_fix - kappa) + f[6] * (landing - free)  # the law is linear
+                shift = f[4] * (kappa_fix - kappa)  # the last current-step ZMP moves by -shift
+                q[:, :, 0] -= shift
+                q[:, :, 2] += shift
+                q[:, :, 1] = landing - lo
+                q[:, :, 3] = hi - landing
+                q[:, :, 4] = landing
+                kappa = kappa_fix
+                j2 = np.where(at, self.alpha * r_fix * r_fix * f[2] + self.beta * (landing - m_nom) ** 2, j2)
+        return q, j2, free, kappa
 
     @property
     def last_info(self) -> dict:
@@ -148,21 +244,23 @@ class ThesisController(Controller):
         or a step limit excluded it (the active constraint), the last current-step ZMP (m)."""
         if self._decision is None:
             return {}
-        rows, best, cand, valid, energy, zmp_bad, land_bad, sol, s_best, kappa, landing, free = self._decision
+        rows, best, cost, energy, bad, q, kappa, polygon_lo, s_best, landing, free = self._decision
+        zmp_bad, land_bad = bad[:, 0], bad[:, 1]
+        valid = np.isfinite(cost)
         free_best = np.argmin(np.where(valid, energy, np.inf), axis=1)
         return {
             "remaining_cycles": s_best,
             "landing": landing,
             "landing_unclipped": free,
-            "kappa": kappa,
+            "kappa": kappa[rows, :, best],
             "J2": energy[rows, best],
             "zmp_violation": zmp_bad[rows, best],
             "landing_violation": land_bad[rows, best],
             "n_feasible": np.sum(valid & ~zmp_bad & ~land_bad, axis=1),
-            "unconstrained_remaining_cycles": cand[rows, free_best],
+            "unconstrained_remaining_cycles": self._grid[free_best],
             "excluded_by_polygon": zmp_bad[rows, free_best] & (free_best != best),
             "excluded_by_step_limit": land_bad[rows, free_best] & (free_best != best),
-            "last_zmp": sol["last_zmp"][rows, best],
+            "last_zmp": q[rows, :, 0, best] + polygon_lo,
         }
 
     @last_info.setter
@@ -172,22 +270,21 @@ class ThesisController(Controller):
     def act(self, sit: Situation) -> np.ndarray:
         """One decision per env: evaluate all candidates, pick the least penalised ``J2``."""
         n = sit.x.shape[0]
-        cand = sit.remaining_lo[:, None] + self._offsets_k
-        valid = cand <= sit.remaining_hi[:, None]
-        np.minimum(cand, sit.remaining_hi[:, None], out=cand)
-        sol = self.solve(sit, cand)
-        # the polygon is static configuration: (4.23) checked against its centre and half-size
-        zmp_bad = (np.abs(sol["last_zmp"] - self._poly_mid) > self._poly_half).any(axis=-1)
-        land = sol["landing"]
-        land_bad = ((land < sit.landing_lo[:, None, :] - _TOL) | (land > sit.landing_hi[:, None, :] + _TOL)).any(axis=-1)
-        energy = sol["J2"].sum(axis=-1)
-        cost = np.where(valid, energy + self.penalty * (zmp_bad.astype(float) + land_bad), np.inf)
-        best = np.argmin(cost, axis=1)
+        q, j2, free, kappa = self._solve(sit, None)  # (n, 2, 7, S)
+        # a violated class (polygon (4.23) / step limits) in either plane: one large penalty each
+        bad = (q[:, :, 0:4] < self._threshold).reshape(n, 2, 2, 2, -1).any(axis=(1, 2))  # (n, 2, S)
+        energy = j2.sum(axis=1)
+        cost = energy + self.penalty * bad.sum(axis=1)
+        cost += self._outside[sit.remaining_lo, sit.remaining_hi]  # the step-duration limits
+        best = cost.argmin(axis=1)
         rows = np.arange(n)
-        s_best = cand[rows, best]
-        kappa = sol["kappa"][rows, best]
-        free_landing = land[rows, best]
-        landing = np.clip(free_landing, sit.landing_lo, sit.landing_hi)
-        u = self.law(sit, sit.p_ref, kappa, s_best, landing)
-        self._decision = (rows, best, cand, valid, energy, zmp_bad, land_bad, sol, s_best, kappa, landing, free_landing)
+        chosen = q[rows, :, :, best]  # (n, 2, 7)
+        s_best = self._grid[best]
+        landing = free_landing = chosen[:, :, 4]
+        u = chosen[:, :, 5]
+        if bad[rows, 1, best].any():  # every candidate breaks a step limit: clip the landing
+            landing = np.minimum(np.maximum(free_landing, sit.landing_lo), sit.landing_hi)
+            # the preview law (3.8) on the clipped plan (it is linear in m')
+            u = u + self._grid_factors[6, best][:, None] * (landing - free_landing)
+        self._decision = (rows, best, cost, energy, bad, q, kappa, sit.polygon_lo, s_best, landing, free_landing)
         return self.assemble(u, landing, s_best)

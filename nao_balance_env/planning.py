@@ -115,26 +115,35 @@ class ReferenceSums:
     def control(self, x, p0, kappa, s, m, offsets) -> np.ndarray:
         """Preview law (3.8) ``u(k)`` (m/s) for a plan; ``x`` is ``(..., 3)``.
 
-        Same value as ``-x G_x + weighted(Q, h_q(s), ...)``, from one cached table row per ``s``.
+        Same value as ``-x G_x + weighted(Q, h_q(s), ...)``: one cached table row per ``s``
+        (:meth:`law_table`) contracted with ``[x, p0, kappa, m, offsets]``.
         """
+        x = np.asarray(x, dtype=float)
         offsets = np.asarray(offsets, dtype=float)
         n_f = offsets.shape[-1]
-        tab = self._law_tables.get(n_f)
+        z = np.empty(x.shape[:-1] + (6 + n_f,))
+        z[..., 0:3] = x
+        z[..., 3] = p0
+        z[..., 4] = kappa
+        z[..., 5] = m
+        z[..., 6:] = offsets
+        # s broadcasts against x.shape[:-1]; each output sums its row in the same order whatever
+        # the batch size
+        return (z * self.law_table(n_f)[np.asarray(s)]).sum(axis=-1)
+
+    def law_table(self, n_following: int) -> np.ndarray:
+        """``(N+1, 6 + n_following)`` coefficients of :meth:`control` per ``s``, cached: columns
+        ``-G_x`` (3), ``Q[s]``, ``-h_q(s)``, ``Q[N] - Q[s]``, ``tail_n(s)`` of ``Q``."""
+        tab = self._law_tables.get(n_following)
         if tab is None:
             s_all = np.arange(self.n + 1)
             tab = np.column_stack(
-                [self.Q[s_all], -self.h_q(s_all), self.Q[self.n] - self.Q[s_all], self.tail_table(self.Q, n_f)]
-            )
+                [np.broadcast_to(-self.gains.G_x, (self.n + 1, 3)), self.Q[s_all], -self.h_q(s_all),
+                 self.Q[self.n] - self.Q[s_all], self.tail_table(self.Q, n_following)]
+            )  # fmt: skip
             tab.setflags(write=False)
-            self._law_tables[n_f] = tab
-        row = tab[np.asarray(s)]
-        ff = (
-            np.asarray(p0) * row[..., 0]
-            + np.asarray(kappa) * row[..., 1]
-            + np.asarray(m) * row[..., 2]
-            + np.sum(offsets * row[..., 3:], axis=-1)
-        )
-        return -dot3(np.asarray(x), self.gains.G_x) + ff
+            self._law_tables[n_following] = tab
+        return tab
 
     def residual(self, x, p0, kappa, s, m, offsets) -> np.ndarray:
         """Non-divergent residual (3.14) (m) of a plan; ``x`` is ``(..., 3)``."""
