@@ -210,11 +210,13 @@ class BalanceEnv(gym.Env):
         """Reward and its terms (see module docstring)."""
         c = self.config
         w = self.reward_weights
+        ux, uy = float(u[0]), float(u[1])
+        dm = math.hypot(float(landing[0]) - float(nominal[0]), float(landing[1]) - float(nominal[1]))
         terms = {
             "alive": 0.0 if terminated else w["alive"],
-            "zmp_margin": w["zmp_margin"] * float(np.clip(margin / self._half, -1.0, 1.0)),
-            "effort": -w["effort"] * float(np.sum(np.square(u))),
-            "step_change": -w["step_change"] * float(np.linalg.norm(np.subtract(landing, nominal))) / c.step_limit_sagittal,
+            "zmp_margin": w["zmp_margin"] * min(max(margin / self._half, -1.0), 1.0),
+            "effort": -w["effort"] * (ux * ux + uy * uy),
+            "step_change": -w["step_change"] * dm / c.step_limit_sagittal,
             "timing_change": -w["timing_change"] * abs(planned_duration - c.step_duration) / c.step_duration,
         }
         return float(sum(terms.values())), terms

@@ -73,6 +73,24 @@ class GaitTracker:
         self._nominal = {s: nominal_landing(c, s) for s in (LEFT, -LEFT)}
         self._following = {s: following_offsets(c, s) for s in (LEFT, -LEFT)}
         self._limits = {s: np.array(landing_limits(c, s)) for s in (LEFT, -LEFT)}  # (plane, lo/hi)
+        # row 0: left support, row 1: right support
+        self._limits_rows = np.stack([self._limits[LEFT], self._limits[-LEFT]])
+        # the observation entries that depend on the support side only, one template row per side
+        ix = self.index
+        self._templates = np.zeros((2, ix.dim))
+        for row, s in enumerate((LEFT, -LEFT)):
+            t = self._templates[row]
+            t[ix.support_side] = s
+            t[ix.landing_nominal] = self._nominal[s]
+            t[ix.step_duration_nominal] = c.step_duration
+            t[ix.following] = self._following[s].T
+            t[ix.landing_min] = self._limits[s][:, 0]
+            t[ix.landing_max] = self._limits[s][:, 1]
+            t[ix.polygon_min] = (c.polygon_x[0], c.polygon_y[0])
+            t[ix.polygon_max] = (c.polygon_x[1], c.polygon_y[1])
+        self._templates.setflags(write=False)
+        # the first eight entries are [com, com_vel, zmp, zmp_ref] (x, y each): see layout.py
+        assert self.obs_names[:8] == ("com_x", "com_y", "com_vel_x", "com_vel_y", "zmp_x", "zmp_y", "zmp_ref_x", "zmp_ref_y")
         self.n = 0
 
     def by_side(self, table: dict, side: np.ndarray) -> np.ndarray:
@@ -103,7 +121,7 @@ class GaitTracker:
 
     def landing_bounds(self) -> np.ndarray:
         """(n, 2 planes, 2) landing limits ``[lo, hi]`` of the current step (m)."""
-        return self.by_side(self._limits, self.side)
+        return self._limits_rows[(self.side != LEFT).astype(np.intp)]
 
     def remaining_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Allowed remaining cycles ``(lo, hi)`` of the current step, per episode."""
@@ -116,12 +134,12 @@ class GaitTracker:
         """Apply the gait rules to validated actions ``(n, 5)`` (no state change)."""
         c = self.config
         a = validate_actions(actions, self.n)
-        u = np.clip(a[:, 0:2], -c.zmp_rate_limit, c.zmp_rate_limit)
+        u = np.minimum(np.maximum(a[:, 0:2], -c.zmp_rate_limit), c.zmp_rate_limit)
         lim = self.landing_bounds()
-        landing = np.clip(a[:, 2:4], lim[:, :, 0], lim[:, :, 1])
+        landing = np.minimum(np.maximum(a[:, 2:4], lim[:, :, 0]), lim[:, :, 1])
         r_req = np.rint(a[:, 4] / c.dt).astype(np.int64)
         lo, hi = self.remaining_bounds()
-        remaining = np.clip(r_req, lo, hi)
+        remaining = np.minimum(np.maximum(r_req, lo), hi)
         return ClippedAction(
             u=u,
             landing=landing,
@@ -162,25 +180,19 @@ class GaitTracker:
         """Common observations ``(n, obs_dim)`` float32 from LIPM states ``(n, 2, 3)`` (world)."""
         c = self.config
         ix = self.index
-        obs = np.empty((self.n, ix.dim))
+        n = self.n
+        obs = self._templates[(self.side != LEFT).astype(np.intp)]  # a fresh (n, dim) array
         f = self.foot
-        obs[:, ix.com] = x_world[:, :, 0] - f
-        obs[:, ix.com_vel] = x_world[:, :, 1]
-        obs[:, ix.zmp] = x_world[:, :, 2] - f
-        obs[:, ix.zmp_ref] = self.p_cmd - f
-        obs[:, ix.support_side] = self.side
+        rel = np.empty((n, 4, 2))
+        rel[:, 0] = x_world[:, :, 0] - f
+        rel[:, 1] = x_world[:, :, 1]
+        rel[:, 2] = x_world[:, :, 2] - f
+        rel[:, 3] = self.p_cmd - f
+        obs[:, 0:8] = rel.reshape(n, 8)
         obs[:, ix.step_elapsed] = self.elapsed * c.dt
         obs[:, ix.step_remaining] = self.remaining * c.dt
         obs[:, ix.landing] = self.landing
-        obs[:, ix.landing_nominal] = self.by_side(self._nominal, self.side)
-        obs[:, ix.step_duration_nominal] = c.step_duration
-        obs[:, ix.following] = np.swapaxes(self.by_side(self._following, self.side), 1, 2)
-        lim = self.landing_bounds()
-        obs[:, ix.landing_min] = lim[:, :, 0]
-        obs[:, ix.landing_max] = lim[:, :, 1]
         lo, hi = self.remaining_bounds()
         obs[:, ix.step_remaining_min] = lo * c.dt
         obs[:, ix.step_remaining_max] = hi * c.dt
-        obs[:, ix.polygon_min] = (c.polygon_x[0], c.polygon_y[0])
-        obs[:, ix.polygon_max] = (c.polygon_x[1], c.polygon_y[1])
         return obs.astype(np.float32)
