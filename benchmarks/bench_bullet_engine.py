@@ -1,10 +1,16 @@
 """Cost and accuracy of the PyBullet Nao walking engine.
 
 Prints (1) the real-time factor of the walking engine on one core, (2) the ratio of its cost to
-the raw ``stepSimulation`` cost of the same substeps, and (3) whether push outcomes with the
-chosen substeps agree with a 1 kHz reference (10 substeps, 50 solver iterations).
+the raw ``stepSimulation`` cost of the same substeps (with and without the caller's per-cycle
+work: the nominal plan and the logging of ``run_nominal_walk``), and (3) whether push outcomes
+with the default config agree with 1 kHz references: 10 substeps with the default solver, and
+the former reference (PGS solver, 10 substeps, 50 iterations).
 
     PYTHONPATH=. python3 benchmarks/bench_bullet_engine.py [--seconds 20] [--no-push]
+
+The first figure ("engine wall time") is measured with ``run_nominal_walk``, whose per-cycle
+logging (a second reference evaluation, foot tilt and slide bookkeeping) is counted in; the
+lean loop and "inside the engine's step()" lines separate the engine's own cost.
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from nao_balance_env.backends.bullet.engine import BulletConfig, NaoBulletBacken
 from nao_balance_env.backends.bullet.reference import NominalWalk, run_nominal_walk
 
 REFERENCE = dict(substeps=10, solver_iterations=50)
+PGS_REFERENCE = dict(substeps=10, solver_iterations=50, solver="pgs")
 
 
 def cost(config: BulletConfig, seconds: float) -> dict:
@@ -29,6 +36,14 @@ def cost(config: BulletConfig, seconds: float) -> dict:
     log = run_nominal_walk(b, walk, seconds)
     total = time.perf_counter() - t0
     n = len(log["t"])
+    # the same walk driven by a lean loop (nominal plan + engine step, no logging)
+    b.reset(walk.first_support, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+    t0 = time.perf_counter()
+    for k in range(n):
+        b.step(walk.action(k, b.lipm_state_support))
+        if b.fallen:
+            break
+    lean = time.perf_counter() - t0
     # second identical run with stepSimulation timed (the run is deterministic)
     raw = [0.0]
     orig = pybullet.stepSimulation
@@ -39,13 +54,24 @@ def cost(config: BulletConfig, seconds: float) -> dict:
         raw[0] += time.perf_counter() - t
         return out
 
+    # ... and the time spent inside the engine's step() (without the caller's plan and logging)
+    in_step = [0.0]
+    step = b.step
+
+    def timed_step(action):
+        t = time.perf_counter()
+        step(action)
+        in_step[0] += time.perf_counter() - t
+
     pybullet.stepSimulation = timed
+    b.step = timed_step
     try:
         t0 = time.perf_counter()
         run_nominal_walk(b, walk, seconds)
         total2 = time.perf_counter() - t0
     finally:
         pybullet.stepSimulation = orig
+        del b.step
         b.close()
     # the nominal plan (preview law, reference) is the caller's cost, not the engine's: time it
     gains_walk = NominalWalk(step_length=0.03)
@@ -58,9 +84,11 @@ def cost(config: BulletConfig, seconds: float) -> dict:
         "cycles": n,
         "fell_at": log["fell_at"],
         "total_per_cycle": total / n,
+        "lean_per_cycle": lean / n,
         "plan_per_cycle": plan / n,
         "raw_per_cycle": raw[0] / n,
         "total2_per_cycle": total2 / n,
+        "step_per_cycle": in_step[0] / n,
     }
 
 
@@ -92,35 +120,45 @@ def main():
     args = ap.parse_args()
     default = BulletConfig()
     print(f"engine config: substeps={default.substeps} (physics dt {default.physics_dt * 1e3:.2f} ms), "
-          f"solver_iterations={default.solver_iterations}")
+          f"solver={default.solver}, global_cfm={default.global_cfm:g}, solver_iterations={default.solver_iterations}")
     for name, cfg in (("default", default), ("1 kHz reference", BulletConfig(**REFERENCE))):
         c = cost(cfg, args.seconds)
         rtf = cfg.dt / c["total_per_cycle"]
         print(f"[{name}] {c['cycles']} cycles, fell_at={c['fell_at']}")
         print(f"  engine wall time per 10 ms cycle: {c['total_per_cycle'] * 1e3:.3f} ms -> real-time factor "
               f"{rtf:.2f}x per core (goal >= 10x)")
+        print(f"  engine + nominal plan in a lean loop (no logging): {c['lean_per_cycle'] * 1e3:.3f} ms/cycle -> "
+              f"real-time factor {cfg.dt / c['lean_per_cycle']:.2f}x per core")
         print(f"  raw stepSimulation of the same {cfg.substeps} substeps: {c['raw_per_cycle'] * 1e3:.3f} ms/cycle; "
               f"engine / raw = {c['total2_per_cycle'] / c['raw_per_cycle']:.3f} (goal <= 1.3; "
               f"timed run {c['total2_per_cycle'] * 1e3:.3f} ms/cycle incl. the caller's nominal plan "
               f"{c['plan_per_cycle'] * 1e3:.3f} ms/cycle)")
         print(f"  engine without the caller's plan / raw = "
               f"{(c['total2_per_cycle'] - c['plan_per_cycle']) / c['raw_per_cycle']:.3f}")
+        print(f"  inside the engine's step() only: {c['step_per_cycle'] * 1e3:.3f} ms/cycle; step() / raw = "
+              f"{c['step_per_cycle'] / c['raw_per_cycle']:.3f} (the rest of the timed run is the caller's "
+              f"plan and logging, {(c['total2_per_cycle'] - c['step_per_cycle']) * 1e3:.3f} ms/cycle)")
     if args.no_push:
         return
-    print("push outcomes, default vs 1 kHz reference (torso push 0.1 s at t = 2.36 s, walking 30 mm/step):")
-    agree = total = 0
+    print("push outcomes, default vs 1 kHz references (torso push 0.1 s at t = 2.36 s, walking 30 mm/step):")
+    refs = (("reference", BulletConfig(**REFERENCE)), ("PGS reference", BulletConfig(**PGS_REFERENCE)))
+    agree = {name: 0 for name, _ in refs}
+    total = 0
     for direction, label in (((1, 0, 0), "+x"), ((-1, 0, 0), "-x"), ((0, 1, 0), "+y"), ((0, -1, 0), "-y")):
         for impulse in (0.5, 1.0, 2.0, 3.0):
             f1, tr1 = push_outcome(default, direction, impulse)
-            f2, tr2 = push_outcome(BulletConfig(**REFERENCE), direction, impulse)
-            m = min(len(tr1), len(tr2))
-            dev = float(np.abs(tr1[:m] - tr2[:m]).max()) if m else float("nan")
-            same = (f1 is None) == (f2 is None)
-            agree += same
+            parts = []
+            for name, cfg in refs:
+                f2, tr2 = push_outcome(cfg, direction, impulse)
+                m = min(len(tr1), len(tr2))
+                dev = float(np.abs(tr1[:m] - tr2[:m]).max()) if m else float("nan")
+                same = (f1 is None) == (f2 is None)
+                agree[name] += same
+                parts.append(f"{name}={f2} {'agree' if same else 'DISAGREE'} (max CoM difference {dev * 1e3:.1f} mm)")
             total += 1
-            print(f"  {label} {impulse:.1f} N s: fell default={f1} reference={f2} "
-                  f"{'agree' if same else 'DISAGREE'}; max CoM difference over 1.5 s {dev * 1e3:.1f} mm")
-    print(f"push outcomes (fall / no fall) agree in {agree} of {total} cases")
+            print(f"  {label} {impulse:.1f} N s: fell default={f1}; " + "; ".join(parts))
+    for name, _ in refs:
+        print(f"push outcomes (fall / no fall) agree with the 1 kHz {name} in {agree[name]} of {total} cases")
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ Prints fall time, ZMP (CoP) vs reference RMS and CoM desired-vs-measured RMS per
 support-sole tilt and slide per step, for the default engine config (or ``--reference`` for
 the 1 kHz physics).
 
-    PYTHONPATH=. python3 benchmarks/bench_bullet_walk.py [--seconds 60] [--reference] [--dynamics-filter]
+    PYTHONPATH=. python3 benchmarks/bench_bullet_walk.py [--seconds 60] [--reference] [--solver pgs] [--dynamics-filter]
 """
 
 from __future__ import annotations
@@ -20,11 +20,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--reference", action="store_true", help="1 kHz physics (10 substeps, 50 iterations)")
+    ap.add_argument("--solver", choices=("dantzig", "pgs"), default=None, help="override BulletConfig.solver")
     ap.add_argument("--dynamics-filter", action="store_true", help="enable BulletConfig.dynamics_filter")
     args = ap.parse_args()
     extra = {"dynamics_filter": True} if args.dynamics_filter else {}
+    if args.solver:
+        extra["solver"] = args.solver
     cfg = BulletConfig(substeps=10, solver_iterations=50, **extra) if args.reference else BulletConfig(**extra)
-    print(f"config: substeps={cfg.substeps}, solver_iterations={cfg.solver_iterations}, "
+    print(f"config: substeps={cfg.substeps}, solver={cfg.solver}, solver_iterations={cfg.solver_iterations}, "
           f"joint_time_constant={cfg.joint_time_constant} s, com_height={cfg.com_height} m, "
           f"dynamics_filter={cfg.dynamics_filter}")
     for label, step in (("forward 30 mm/step", 0.03), ("in place", 0.0)):

@@ -216,20 +216,68 @@ class Controller:
         out[:, 4] = remaining_cycles * self.config.dt
         return out
 
+    def linear(self, sit: Situation) -> np.ndarray:
+        """``(n, 2, 10 + n_following)`` variables of the planners' linear sums per plane
+        (:attr:`Situation.linear`; assembled from the fields for a hand-built Situation)."""
+        z = sit.linear
+        if z is not None and z.shape[-1] == 10 + self.index.n_following:
+            return z
+        return np.concatenate(
+            [sit.x, sit.p_ref[:, :, None], sit.landing_nominal[:, :, None], sit.offsets, sit.landing[:, :, None],
+             np.stack([sit.polygon_lo, sit.landing_lo, sit.polygon_hi, sit.landing_hi], axis=-1)], axis=-1,
+        )  # fmt: skip
+
+    def _centre_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """Per ``s``: coefficients on :meth:`linear` of the (3.14) landing and of the preview law's
+        terms other than the landing, both for the current-step reference held at the polygon
+        centre; and the law's weight of the landing, ``Q[N] - Q[s]``. Cached."""
+        cached = getattr(self, "_centre_cache", None)
+        if cached is None:
+            rs = self.sums
+            nf = self.index.n_following
+            s_all = np.arange(rs.n + 1)
+            s_all[0] = 1  # row 0 is never used (remaining >= 1)
+            poly = [6 + nf, 8 + nf]  # polygon lo / hi columns: the centre is their mean
+            # c_bar(s) = C(A - B G_x) x + centre P[s] + sum_n F_n tail_n(s); landing = -c_bar / b
+            cbar = np.zeros((rs.n + 1, 10 + nf))
+            cbar[:, 0:3] = self.gains.closed_loop_row
+            cbar[:, poly] = 0.5 * rs.P[s_all][:, None]
+            cbar[:, 5 : 5 + nf] = rs.tail_table(rs.P, nf)
+            law = rs.law_table(nf)[s_all]  # [-G_x (3), Q[s], -h_q(s), Q[N] - Q[s], tails of Q]
+            direct = np.zeros_like(cbar)
+            direct[:, 0:3] = law[:, 0:3]
+            direct[:, poly] = 0.5 * law[:, 3:4]
+            direct[:, 5 : 5 + nf] = law[:, 6:]
+            b = rs.P[rs.n] - rs.P[s_all]
+            # b = 0 only for s = N_L (no sample left for the landing): NaN there, never used
+            landing = np.divide(-cbar, b[:, None], out=np.full_like(cbar, np.nan), where=b[:, None] != 0)
+            tables = np.stack([landing, direct], axis=-1)  # (N+1, width, 2)
+            cached = (tables, law[:, 5].copy())
+            for t in cached:
+                t.setflags(write=False)
+            self._centre_cache = cached
+        return cached
+
+    def centre_plan(self, sit: Situation, remaining) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The current-step reference held at the polygon centre for ``remaining`` cycles (n,).
+
+        Returns ``(landing, law_part, law_weight)``, each ``(n, 2)``: the landing that satisfies
+        the non-divergent condition (3.14), ``m = -c_bar / b`` with ``c_bar`` the state and
+        fixed-reference part and ``b = G_sum(s+1, N_L)`` (Urata et al. 2012 / Nishiwaki-Kagami
+        2010 as the thesis describes them, Sec. 3.3 and 4.4); and the preview law (3.8) on
+        that plan for a landing ``m`` is ``law_part + law_weight * m``. One stacked matmul of
+        tabulated coefficients per env.
+        """
+        tables, weight = self._centre_tables()
+        s = np.asarray(remaining)
+        q = np.matmul(self.linear(sit), tables[s])  # (n, 2, 2)
+        return q[:, :, 0], q[:, :, 1], weight[s][:, None]
+
     def step_position(self, sit: Situation, remaining) -> np.ndarray:
         """Landing ``(n, 2)`` that satisfies the non-divergent condition (3.14) with the
-        current-step reference held at the polygon centre, for ``remaining`` cycles (n,).
-
-        ``m = -c_bar / b`` with ``c_bar`` the state and fixed-reference part and
-        ``b = G_sum(s+1, N_L)`` (Urata et al. 2012 / Nishiwaki-Kagami 2010 as the thesis
-        describes them, Sec. 3.3 and 4.4).
-        """
-        rs = self.sums
-        s = np.asarray(remaining)[:, None]
-        centre = sit.polygon_centre
-        cbar = rs.residual(sit.x, centre, 0.0, s, 0.0, sit.offsets)
-        b = rs.P[rs.n] - rs.P[s]
-        return -cbar / b
+        current-step reference held at the polygon centre, for ``remaining`` cycles (n,)
+        (see :meth:`centre_plan`)."""
+        return self.centre_plan(sit, remaining)[0]
 
     def law(self, sit: Situation, p0, kappa, remaining, landing) -> np.ndarray:
         """Preview law (3.8) on the plan ``(p0, kappa, remaining, landing)``: ``u`` (n, 2) m/s."""

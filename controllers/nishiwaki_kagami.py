@@ -45,9 +45,10 @@ class NishiwakiKagamiController(Controller):
         dt = self.config.dt
         n = sit.x.shape[0]
         centre = sit.polygon_centre
-        remaining = np.clip(sit.remaining, sit.remaining_lo, sit.remaining_hi)
-        landing = sit.landing.copy()
-        u_keep = self.law(sit, centre, 0.0, remaining, landing)
+        remaining = np.minimum(np.maximum(sit.remaining, sit.remaining_lo), sit.remaining_hi)
+        landing = sit.landing
+        wanted, law_part, law_weight = self.centre_plan(sit, remaining)
+        u_keep = law_part + law_weight * landing
         p_next = sit.x[:, :, 2] + dt * u_keep
         inside = np.all((p_next >= sit.polygon_lo) & (p_next <= sit.polygon_hi), axis=1)
         adjust = ~inside
@@ -70,9 +71,10 @@ class NishiwakiKagamiController(Controller):
             longer = cand[np.arange(n), np.argmin(order, axis=1)]
             remaining = np.where(opposite, longer, remaining)
         # strategy 3: step position in both planes, clipped
-        wanted = self.step_position(sit, remaining)
-        landing = np.where(adjust[:, None], np.clip(wanted, sit.landing_lo, sit.landing_hi), landing)
-        u = np.where(adjust[:, None], self.law(sit, centre, 0.0, remaining, landing), u_keep)
+        if opposite.any():  # the timing changed: the centre plan of the new durations
+            wanted, law_part, law_weight = self.centre_plan(sit, remaining)
+        landing = np.where(adjust[:, None], np.minimum(np.maximum(wanted, sit.landing_lo), sit.landing_hi), landing)
+        u = np.where(adjust[:, None], law_part + law_weight * landing, u_keep)  # the preview law (3.8)
         self.last_info = {
             "remaining_cycles": remaining,
             "landing": landing,

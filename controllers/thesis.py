@@ -191,12 +191,7 @@ class ThesisController(Controller):
     def _solve(self, sit: Situation, candidates):
         """:meth:`solve` as ``(q, J2, landing_free, kappa)``: ``q`` is ``(n, 2, 7, K)``, quantities
         in the order of ``_QUANTITIES``; the others are ``(n, 2, K)``."""
-        z = sit.linear
-        if z is None or z.shape[-1] != self._grid_tables.shape[0]:
-            z = np.concatenate(
-                [sit.x, sit.p_ref[:, :, None], sit.landing_nominal[:, :, None], sit.offsets, sit.landing[:, :, None],
-                 np.stack([sit.polygon_lo, sit.landing_lo, sit.polygon_hi, sit.landing_hi], axis=-1)], axis=-1,
-            )  # fmt: skip
+        z = self.linear(sit)
         n = z.shape[0]
         # stacked matmul: one (2, width) @ (width, 7 K) product per env, the same whatever the
         # batch size (unlike a 2-D ``x @ v``, which BLAS blocks by the number of rows)

@@ -18,7 +18,11 @@ each env step is one 10 ms control cycle of its walking engine.
   strength, seeded sensor noise; ``disturbance_params={"model": True}`` draws one per episode).
   State errors of the point-mass protocols do not apply to a multibody robot and are rejected.
 * Rendering: ``render_mode="rgb_array"`` gives ``(H, W, 3)`` uint8 frames from PyBullet's
-  TinyRenderer (no display needed), a camera following the torso.
+  TinyRenderer (no display needed), a camera following the torso. ``render_mode="human"``
+  opens the PyBullet GUI (one per process, needs a display: on Linux ``DISPLAY`` or
+  ``WAYLAND_DISPLAY`` must be set, else a clear error instead of PyBullet ending the process);
+  every step then moves the GUI's camera to the torso and waits so that the GUI runs at
+  ``metadata["render_fps"]`` (real time: one 10 ms cycle per frame).
 * Reset is a full ``resetSimulation`` and reload, so replays are exact. The robot starts at a
   step boundary on the nominal gait's periodic LIPM orbit (right foot supporting at y = -0.05 m).
 
@@ -30,6 +34,9 @@ fields; its ``dt``, ``com_height`` and ``gravity`` must equal the BalanceConfig'
 from __future__ import annotations
 
 import math
+import os
+import sys
+import time
 from dataclasses import fields, replace
 
 import gymnasium as gym
@@ -73,6 +80,16 @@ def _bullet_config(bullet, config: BalanceConfig) -> BulletConfig:
     return bc
 
 
+def _check_display() -> None:
+    """Raise a clear error where PyBullet's GUI cannot open (it would end the process)."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise RuntimeError(
+            "render_mode='human' opens the PyBullet GUI and needs a display, but neither DISPLAY nor "
+            "WAYLAND_DISPLAY is set: use render_mode='rgb_array' (no display needed), or run under a "
+            "display (e.g. xvfb-run)"
+        )
+
+
 def _tilt(quat) -> tuple[float, float]:
     x, y, z, w = quat
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
@@ -89,11 +106,11 @@ class NaoBalanceEnv(BalanceEnv):
         bullet: :class:`BulletConfig` or a dict of its fields.
         disturbance, disturbance_params, reward_weights: as for ``NaoBalanceLIPM-v0``.
         proprioception: append :data:`PROPRIOCEPTION_NAMES` to the observation.
-        render_mode: ``None`` or ``"rgb_array"``.
+        render_mode: ``None``, ``"rgb_array"`` or ``"human"`` (PyBullet GUI, needs a display).
         render_size: ``(width, height)`` of rendered frames (pixels).
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 100}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
     def __init__(
         self,
@@ -107,11 +124,12 @@ class NaoBalanceEnv(BalanceEnv):
         render_size: tuple[int, int] = (320, 240),
         **config_overrides,
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
+        if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(
-                f"render_mode {render_mode!r} is not supported by NaoBalance-v0: use None or 'rgb_array' "
-                "('human' needs a display and is not available in this version)"
+                f"render_mode {render_mode!r} is not supported by NaoBalance-v0: use None, 'rgb_array' or 'human'"
             )
+        if render_mode == "human":
+            _check_display()
         self._setup(config, config_overrides, disturbance, disturbance_params, reward_weights,
                     default_config={"lateral_convention": "physical"})  # fmt: skip
         self.bullet_config = _bullet_config(bullet, self.config)
@@ -123,6 +141,7 @@ class NaoBalanceEnv(BalanceEnv):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(self.obs_names),), np.float32)
         self.backend: NaoBulletBackend | None = None
         self._pushes = []
+        self._last_frame: float | None = None  # perf_counter of the last human-mode frame
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -137,7 +156,8 @@ class NaoBalanceEnv(BalanceEnv):
         self.episode = spec
         c = self.config
         if self.backend is None:
-            self.backend = NaoBulletBackend(self.bullet_config)
+            self.backend = NaoBulletBackend(self.bullet_config, gui=self.render_mode == "human")
+            self._last_frame = None
         mv = spec.model
         if mv is not None:  # per-episode model and sensors, on top of the env's BulletConfig
             self.backend.config = replace(
@@ -210,15 +230,29 @@ class NaoBalanceEnv(BalanceEnv):
             "ball_contact_force": self._ball_contact_force(),
             "fall_reason": self._fall_reason() if terminated else None,
         }
+        if self.render_mode == "human":
+            self.render()
         return self._observe(), reward, terminated, False, info
 
     def render(self):
-        """An ``(H, W, 3)`` uint8 frame (``render_mode="rgb_array"``), camera on the torso."""
-        if self.render_mode != "rgb_array":
-            return None
+        """An ``(H, W, 3)`` uint8 frame (``render_mode="rgb_array"``), camera on the torso; with
+        ``"human"``, moves the GUI camera to the torso and paces the GUI at ``render_fps``."""
         import pybullet as p
 
         be = self.backend
+        if be is None:
+            raise RuntimeError("call reset() before render()")
+        if self.render_mode == "human":
+            target = list(be.torso_pose[0])
+            target[2] = 0.25
+            p.resetDebugVisualizerCamera(0.9, 45.0, -15.0, target, physicsClientId=be.client)
+            now = time.perf_counter()
+            if self._last_frame is not None:
+                time.sleep(max(0.0, 1.0 / self.metadata["render_fps"] - (now - self._last_frame)))
+            self._last_frame = time.perf_counter()
+            return None
+        if self.render_mode != "rgb_array":
+            return None
         w, h = self.render_size
         target = list(be.torso_pose[0])
         target[2] = 0.25

@@ -195,12 +195,13 @@ def test_push_shows_up_in_the_estimated_lipm_state(backend, axis):
     d = pushed - ref  # (cycles, 2, 3): same deterministic simulation without the push
     np.testing.assert_array_equal(d[:k_push], 0.0)
     k_end = k_push + 10  # the push lasts 10 cycles
-    # (measured with the default gains L = 0.1: +8.5 / +12 mm/s after 5 cycles, +16 / +23 mm/s at
-    # the end of the push, +2.4 / +3.4 mm 3 cycles later, x / y push; the body gets ~0.15 m/s and
+    # (measured with the default gains L = 0.1 and the exact (Dantzig) solver: +3.3 / +1.5 mm/s
+    # after 5 cycles, +6.9 / +3.0 mm/s at the end of the push, +0.93 / +0.33 mm 3 cycles later,
+    # x / y push; the body gets ~0.15 m/s, the estimate only a small part of it (L = 0.1), and
     # the preview law starts braking it, so the estimate turns back after the push)
-    assert d[k_push + 4, axis, 1] > 0.005  # m/s, within 5 cycles
-    assert d[k_end - 1, axis, 1] > 0.012
-    assert d[k_end + 2, axis, 0] > 0.0015  # m
+    assert d[k_push + 4, axis, 1] > 0.0008  # m/s, within 5 cycles
+    assert d[k_end - 1, axis, 1] > 0.0015
+    assert d[k_end + 2, axis, 0] > 0.00015  # m
     assert abs(d[k_end - 1, 1 - axis, 1]) < 0.3 * d[k_end - 1, axis, 1]  # the other plane barely
 
 

@@ -1,5 +1,6 @@
 """NaoBalance-v0 (issue 6, first version): checkers, determinism, pushes, impulse, rendering."""
 
+import shutil
 import subprocess
 import sys
 import warnings
@@ -122,9 +123,43 @@ def test_state_errors_rejected_and_bad_configs():
         gym.make("NaoBalance-v0", bullet={"com_height": 0.26})
     with pytest.raises(TypeError, match="substepz"):
         gym.make("NaoBalance-v0", bullet={"substepz": 3})
-    with pytest.raises(ValueError, match="human"):
-        NaoBalanceEnv(render_mode="human")
+    with pytest.raises(ValueError, match="'depth'"):
+        NaoBalanceEnv(render_mode="depth")
     env.close()
+
+
+def test_human_render_without_a_display_is_a_clear_error(monkeypatch):
+    if not sys.platform.startswith("linux"):
+        pytest.skip("the DISPLAY check applies on Linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="DISPLAY"):
+        gym.make("NaoBalance-v0", render_mode="human")
+
+
+_HUMAN = """
+import numpy as np, gymnasium as gym, nao_balance_env, controllers
+def run(mode):
+    env = gym.make("NaoBalance-v0", render_mode=mode)
+    ctl = controllers.make("nominal", env)
+    obs, _ = env.reset(seed=3)
+    out = [obs]
+    for _ in range(30):
+        obs, *_ = env.step(ctl.predict(obs)[0])
+        out.append(obs)
+    env.close()
+    return np.array(out)
+human, direct = run("human"), run(None)
+print("same" if human.tobytes() == direct.tobytes() else "different", human.shape)
+"""
+
+
+@pytest.mark.skipif(shutil.which("xvfb-run") is None, reason="needs xvfb-run (a virtual X display)")
+def test_human_render_opens_the_gui_under_a_virtual_display():
+    # a subprocess: PyBullet allows one GUI per process; the GUI client simulates like DIRECT
+    out = subprocess.run(["xvfb-run", "-a", sys.executable, "-c", _HUMAN], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert "same (31," in out.stdout, out.stdout[-2000:]
 
 
 def test_rgb_array_frames_and_proprioception():

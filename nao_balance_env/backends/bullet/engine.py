@@ -25,7 +25,15 @@ Per cycle the engine
    from the previous cycle), torso upright, feet flat,
 5. solves the analytic leg IK, limits the joint speed to the Nao's velocity limits, and
 6. runs ``substeps`` physics steps with position-controlled joints (effort limits as maximum
-   motor forces), interpolating the joint targets linearly over the substeps, then senses.
+   motor forces) along a cubic Hermite path of the joint targets over the cycle (each substep's
+   servo gets the path's position at the substep start and its mean velocity over the
+   substep), then senses.
+
+Physics: Bullet's multibody with the MLCP (Dantzig) constraint solver at 3.33 ms, see
+:class:`BulletConfig` for the measurements behind these defaults. The ground is a static box
+(:data:`GROUND_HALF_EXTENT`); by default every robot link keeps its collision shape (the balls
+of :mod:`nao_balance_env.bullet_env` hit the body; ``body_collision=False``: feet only),
+self-collision is off.
 
 Frames: "world" is PyBullet's; the ground is ``z = 0``. Quantities named ``*_support`` are in
 the support-foot frame (origin at the support foot centre, axes parallel to world).
@@ -33,8 +41,12 @@ the support-foot frame (origin at the support foot centre, axes parallel to worl
 
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+import sys
 from collections import deque
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,6 +57,7 @@ from .kinematics import FOOT_OFFSET, Kinematics
 from .model import (
     HELD_UPPER_BODY_ANGLES,
     LEG_JOINTS,
+    RIGID_UPPER_SOLES_URDF_PATH,
     RIGID_UPPER_URDF_PATH,
     URDF_PATH,
     load_model,
@@ -60,6 +73,80 @@ RIGHT = -1
 
 _SIDE_NAME = {LEFT: "left", RIGHT: "right"}
 
+GROUND_HALF_EXTENT = 50.0
+"""Half side length (m) of the square ground box (top face z = 0, centred on the origin)."""
+
+_SOLVER_TYPES = {"dantzig": p.CONSTRAINT_SOLVER_LCP_DANTZIG, "pgs": p.CONSTRAINT_SOLVER_LCP_SI}
+
+
+@contextmanager
+def _quiet_c_stdout(active: bool = True):
+    """Silence C-level writes to file descriptor 1 (PyBullet's printf of a solver switch)."""
+    if not active:
+        yield
+        return
+    try:
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (OSError, ValueError, AttributeError):  # no usable fd 1: nothing to silence
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, 1)
+    try:
+        yield
+    finally:
+        try:
+            ctypes.CDLL(None).fflush(None)  # the C stdio buffer goes to /dev/null, not later to fd 1
+        except (OSError, AttributeError, TypeError):
+            pass
+        os.dup2(saved, 1)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _quintic(x0: float, v0: float, a0: float, xf: float, t_final: float, t: float):
+    """Scalar :func:`~.swing.quintic_step` (same formulas and operation order, Python floats)."""
+    if t >= t_final - 1e-12:
+        return xf, 0.0, 0.0
+    T = t_final
+    h = xf - x0
+    c3 = (20 * h - 12 * v0 * T - 3 * a0 * T * T) / (2 * T**3)
+    c4 = (-30 * h + 16 * v0 * T + 3 * a0 * T * T) / (2 * T**4)
+    c5 = (12 * h - 6 * v0 * T - a0 * T * T) / (2 * T**5)
+    x = x0 + v0 * t + 0.5 * a0 * t * t + c3 * t**3 + c4 * t**4 + c5 * t**5
+    v = v0 + a0 * t + 3 * c3 * t * t + 4 * c4 * t**3 + 5 * c5 * t**4
+    a = a0 + 6 * c3 * t + 12 * c4 * t * t + 20 * c5 * t**3
+    return x, v, a
+
+
+class _ScalarSwing(SwingTrajectory):
+    """:class:`~.swing.SwingTrajectory` with :meth:`advance` in scalar math (the engine's hot path).
+
+    Same trajectory (formulas and operation order of ``swing.py``); about 10x cheaper than the
+    numpy version on 2- and 1-element arrays (100 us -> ~10 us per cycle, measured).
+    """
+
+    def advance(self, target_xy, remaining: float, dt: float) -> np.ndarray:
+        remaining = max(float(remaining), dt)
+        (px, py, pz), (vx, vy, vz), (ax, ay, az) = self.pos.tolist(), self.vel.tolist(), self.acc.tolist()
+        tx, ty = float(target_xy[0]), float(target_xy[1])
+        x, vx, ax = _quintic(px, vx, ax, tx, remaining, dt)
+        y, vy, ay = _quintic(py, vy, ay, ty, remaining, dt)
+        t_apex = 0.5 * (self.elapsed + remaining) - self.elapsed
+        if not self._descending and t_apex > 0.5 * dt:
+            z, vz, az = _quintic(pz, vz, az, self.ground_z + self.swing_height, t_apex, dt)
+            if t_apex <= 1.5 * dt:
+                self._descending = True
+        else:
+            self._descending = True
+            z, vz, az = _quintic(pz, vz, az, self.ground_z, remaining, dt)
+        self.pos = np.array((x, y, z))
+        self.vel = np.array((vx, vy, vz))
+        self.acc = np.array((ax, ay, az))
+        self.elapsed += dt
+        return self.pos
+
 
 @dataclass(frozen=True)
 class BulletConfig:
@@ -67,8 +154,40 @@ class BulletConfig:
 
     Attributes:
         dt: control cycle (s).
-        substeps: physics steps per control cycle (physics step ``dt / substeps``).
-        solver_iterations: PyBullet constraint-solver iterations per physics step.
+        substeps: physics steps per control cycle (physics step ``dt / substeps``). Default 3
+            (3.33 ms), with ``solver="dantzig"`` and the merged rigid upper body
+            (:data:`~.model.RIGID_UPPER_URDF_PATH`). Measured on the 2-core VM (timings vary by
+            +-30 % from run to run), nominal 30 mm/step walk: ``stepSimulation`` 0.39-0.47 ms
+            per cycle, the engine with the nominal plan 0.7-0.95 ms per cycle (10.5-14x real
+            time per core; was 8 PGS substeps: 2.3 ms raw, 3.1 ms, 3.2x). 60 s walks: ZMP (CoP)
+            - reference RMS x/y forward 14.4/16.6 mm, in place 3.3/16.5 mm (was 15.9/20.1 and
+            8.3/28.1), CoM RMS 0.30/0.33 and 0.10/0.34 mm (was 0.47/0.49, 0.24/0.63), sole tilt
+            0.03 deg (was 0.14), slide 0.02 mm/step (was 0.03-0.12); fall / no fall after 16
+            torso pushes as with the 1 kHz references (10 substeps, Dantzig and the former PGS x
+            50). 2 substeps (5 ms) walk as well (ZMP RMS 11.4/18.8, 3.5/18.8 mm) but fail the
+            env's physics checks (the ball pendulum loses > 1 % energy, the free-floating
+            momentum test gets a 0.017 N s spurious z impulse); 4 substeps give ZMP x 20.8 mm
+            forward. The former limit of 1.25 ms belonged to the PGS solver: with 30 iterations
+            it does not converge on this chain (joint errors of 5-20 mrad at 2.5-5 ms, the
+            swing foot sags and strikes one cycle early), so its quality fell with every longer
+            step; with the exact solver the step is limited by integration accuracy instead.
+        solver_iterations: PyBullet constraint-solver iterations per physics step (used by
+            ``solver="pgs"``, and by the Dantzig solver only as its fallback).
+        solver: ``"dantzig"`` (default): Bullet's MLCP solver with the Dantzig pivoting method,
+            an exact solution of each step's constraint problem (joint servos, contacts,
+            limits), deterministic; ~0.14 ms per 3.33 ms step here (with the former 24-link
+            model 0.2 ms, vs 0.27 ms for 30 PGS iterations). ``"pgs"``: Bullet's iterative
+            sequential-impulse solver (PyBullet's default; the former engine default), whose
+            residual compliance
+            depends on iterations and step: a 0.8 N s torso push moved the body about twice as
+            far with 8 x 30 PGS as with the exact solution (whose response does not change
+            from 1 ms to 3.33 ms steps). Joint servos with the exact solver hold their
+            velocity targets up to the effort limits (no solver compliance).
+        global_cfm: PyBullet ``globalCFM``, constraint-force mixing added to every constraint
+            row (regularises the MLCP; default 1e-5, the middle of the good range). Scanned at
+            3.33 ms (10 s walks): 1e-6 to 1e-4 walk alike (ZMP RMS within 1.5 mm, CoM RMS
+            0.30-0.39 mm); with 0 the Dantzig solve keeps failing and Bullet falls back to PGS
+            (ZMP RMS 24/33 mm forward); 1e-3 softens servos and contacts (CoM RMS 0.9 mm).
         com_height: constant CoM height above the ground (m), the LIPM ``z_h``.
         gravity: gravitational acceleration (m/s^2).
         swing_height: apex of the swing sole above the ground (m).
@@ -112,10 +231,19 @@ class BulletConfig:
         velocity_gain: PyBullet ``velocityGain`` (weight of the target-velocity feedforward).
         rigid_upper_body: if True, head and arms are fixed joints at the held angles
             (:data:`~.model.RIGID_UPPER_URDF_PATH`, faster); else all 24 joints are motors.
+        body_collision: if True (default), every link has its collision shape (balls of the
+            env's ball-hit disturbances hit the body); False loads
+            :data:`~.model.RIGID_UPPER_SOLES_URDF_PATH` (rigid upper body only), where only
+            the feet collide: the same walk (identical 10 s figures) with ~13 % cheaper
+            physics (0.36 instead of 0.41 ms per cycle, measured), but nothing can hit the body
+            and a fallen robot sinks through the ground (the fall is detected before, from the
+            torso height and tilt). Self-collision is off in both cases.
         effort_scale: multiplies the Nao's joint effort limits (1: the data's values).
         ground_friction: lateral friction of the ground (the sole's is in the URDF).
         contact_stiffness, contact_damping: sole contact stiffness (N/m) and damping (N s/m)
             per contact point, modelling the rubber sole; 0 keeps Bullet's rigid contact.
+            Only effective with ``solver="pgs"``: the Dantzig (MLCP) solver ignores them
+            (identical walks measured for 5e3/50 to 2e5/1000).
         com_noise, com_vel_noise, zmp_noise: standard deviations of the Gaussian sensor noise
             added to the measured CoM (m), CoM velocity (m/s) and ZMP (m) when a generator is
             given to :meth:`NaoBulletBackend.reset`.
@@ -125,8 +253,10 @@ class BulletConfig:
     """
 
     dt: float = 0.01
-    substeps: int = 8
+    substeps: int = 3
     solver_iterations: int = 30
+    solver: str = "dantzig"
+    global_cfm: float = 1e-5
     com_height: float = 0.255
     gravity: float = 9.81
     swing_height: float = 0.015
@@ -140,6 +270,7 @@ class BulletConfig:
     joint_time_constant: float = 0.02
     velocity_gain: float = 1.0
     rigid_upper_body: bool = True
+    body_collision: bool = True
     effort_scale: float = 1.0
     ground_friction: float = 1.0
     contact_stiffness: float = 0.0
@@ -167,6 +298,12 @@ class BulletConfig:
                 raise ValueError(f"BulletConfig.{name} must be an integer >= 0, got {v!r}")
         if int(self.sensor_delay) != self.sensor_delay or self.sensor_delay < 0:
             raise ValueError(f"BulletConfig.sensor_delay must be an integer >= 0, got {self.sensor_delay!r}")
+        if not self.body_collision and not self.rigid_upper_body:
+            raise ValueError("BulletConfig.body_collision=False needs rigid_upper_body=True (foot-only URDF)")
+        if self.solver not in _SOLVER_TYPES:
+            raise ValueError(f"BulletConfig.solver must be one of {sorted(_SOLVER_TYPES)}, got {self.solver!r}")
+        if not (isinstance(self.global_cfm, (int, float)) and math.isfinite(self.global_cfm) and self.global_cfm >= 0):
+            raise ValueError(f"BulletConfig.global_cfm must be a finite number >= 0, got {self.global_cfm!r}")
         if len(self.state_feedback) != 3 or not all(0.0 <= float(v) <= 1.0 for v in self.state_feedback):
             raise ValueError(f"BulletConfig.state_feedback must be three gains in [0, 1], got {self.state_feedback!r}")
         for name in ("contact_stiffness", "contact_damping", "effort_scale", "swing_height", "com_noise", "com_vel_noise", "zmp_noise", "ground_friction"):
@@ -198,6 +335,8 @@ class NaoBulletBackend:
 
     Args:
         config: :class:`BulletConfig` (default values if omitted).
+        gui: connect a PyBullet ``GUI`` client (a window; one per process, needs a display)
+            instead of ``DIRECT``; the physics is the same.
 
     Named quantities (world frame unless stated): :attr:`com`, :attr:`com_vel`, :attr:`zmp`,
     :attr:`support_side`, :attr:`support_foot_position`, :attr:`foot_poses`,
@@ -205,16 +344,23 @@ class NaoBulletBackend:
     :attr:`fallen`, :attr:`time`.
     """
 
-    def __init__(self, config: BulletConfig | None = None):
+    def __init__(self, config: BulletConfig | None = None, gui: bool = False):
         self.config = config or BulletConfig()
+        self.gui = bool(gui)
         self.kin = Kinematics(upper_body_angles=HELD_UPPER_BODY_ANGLES)
         self.gains = preview_gains(dt=self.config.dt, com_height=self.config.com_height, gravity=self.config.gravity)
         self._A = np.asarray(self.gains.A)
         self._B = np.asarray(self.gains.B)
+        self._A_rows = tuple(tuple(float(v) for v in row) for row in self._A)
+        self._B_vec = tuple(float(v) for v in self._B)
         self._dyn_kernel = self._make_dyn_kernel()
-        self.client = p.connect(p.DIRECT)
+        self.client = p.connect(p.GUI if self.gui else p.DIRECT)
         if self.client < 0:
-            raise RuntimeError("could not connect a PyBullet DIRECT client")
+            raise RuntimeError(
+                "could not connect a PyBullet " + ("GUI client (only one GUI per process)" if self.gui else "DIRECT client")
+            )
+        if self.gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=self.client)
         self.robot = -1
         self.ground = -1
         self._rng = None
@@ -241,17 +387,27 @@ class NaoBulletBackend:
         cfg = self.config
         p.resetSimulation(physicsClientId=cid)
         p.setGravity(0, 0, -cfg.gravity, physicsClientId=cid)
-        p.setPhysicsEngineParameter(
-            fixedTimeStep=cfg.physics_dt,
-            numSolverIterations=cfg.solver_iterations,
-            numSubSteps=0,
-            deterministicOverlappingPairs=1,
-            physicsClientId=cid,
-        )
-        plane = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=cid)
-        self.ground = p.createMultiBody(0, plane, physicsClientId=cid)
+        solver = _SOLVER_TYPES[cfg.solver]
+        with _quiet_c_stdout(solver != p.CONSTRAINT_SOLVER_LCP_SI):  # PyBullet printf()s the switch
+            p.setPhysicsEngineParameter(
+                fixedTimeStep=cfg.physics_dt,
+                numSolverIterations=cfg.solver_iterations,
+                numSubSteps=0,
+                deterministicOverlappingPairs=1,
+                constraintSolverType=solver,
+                globalCFM=cfg.global_cfm,
+                physicsClientId=cid,
+            )
+        # ground: a static box whose top face is z = 0 (box-box contact; its bounding box does
+        # not overlap the upper links, unlike an infinite plane's)
+        he = GROUND_HALF_EXTENT
+        box = p.createCollisionShape(p.GEOM_BOX, halfExtents=[he, he, 0.5], physicsClientId=cid)
+        self.ground = p.createMultiBody(0, box, basePosition=[0, 0, -0.5], physicsClientId=cid)
         p.changeDynamics(self.ground, -1, lateralFriction=cfg.ground_friction, physicsClientId=cid)
-        path = RIGID_UPPER_URDF_PATH if cfg.rigid_upper_body else URDF_PATH
+        if cfg.rigid_upper_body:
+            path = RIGID_UPPER_URDF_PATH if cfg.body_collision else RIGID_UPPER_SOLES_URDF_PATH
+        else:
+            path = URDF_PATH
         self.robot = p.loadURDF(
             str(path), [0, 0, 0.5], flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=cid
         )
@@ -297,22 +453,55 @@ class NaoBulletBackend:
         self._forces = self._effort.tolist()
         self._kp = [cfg.position_gain] * n_leg
         self._kd = [cfg.velocity_gain] * n_leg
-        t = np.arange(1, cfg.substeps + 1) / cfg.substeps
-        dt = cfg.dt
-        self._hermite_basis = np.stack([
-            2 * t**3 - 3 * t**2 + 1, (t**3 - 2 * t**2 + t) * dt, -2 * t**3 + 3 * t**2, (t**3 - t**2) * dt,
-            (6 * t**2 - 6 * t) / dt, 3 * t**2 - 4 * t + 1, 3 * t**2 - 2 * t,
-        ], axis=1)
+        self._vmax_dt = self._vmax * cfg.dt
+        # cubic Hermite over the cycle, sampled at the substep starts t_i = i / substeps: the
+        # servo of substep i gets the target position at its start and the mean target velocity
+        # over it ((P_{i+1} - P_i) / h), so a servo that tracks exactly stays on the path (a
+        # target at the substep's end would make it lead by one physics step)
+        ns, dt = cfg.substeps, cfg.dt
+        t = np.arange(ns + 1) / ns
+        hb = np.stack([2 * t**3 - 3 * t**2 + 1, (t**3 - 2 * t**2 + t) * dt, -2 * t**3 + 3 * t**2, (t**3 - t**2) * dt],
+                      axis=1)  # fmt: skip
+        basis = np.vstack([hb[:-1], (hb[1:] - hb[:-1]) / cfg.physics_dt])  # (2 ns, 4) on (q0, v0, q1, v1)
+        # the end velocity v1 = (1.5 q1 - 2 q0 + 0.5 q_prev) / dt (second-order backward
+        # difference; targets are C1 across cycles) folded in: rows on (q0, v0, q1, q_prev), the
+        # last row gives v1 itself
+        v1_row = np.array([-2.0 / dt, 0.0, 1.5 / dt, 0.5 / dt])
+        w = np.zeros((4, 4))
+        w[0, 0] = w[1, 1] = w[2, 2] = 1.0
+        w[3] = v1_row
+        self._hermite_basis = np.vstack([basis @ w, v1_row])  # (2 ns + 1, 4)
         self._masses = np.array(masses)
         self._mass = float(self._masses.sum())
         dyn = p.getDynamicsInfo(rid, -1, physicsClientId=cid)
         self._base_local_inv = p.invertTransform(dyn[3], dyn[4])
         self._base_local = (dyn[3], dyn[4])
-        self._all_links = list(range(n))
+        # links welded to the torso (fixed joints up to the base) move with the base frame: their
+        # mass moment is one constant vector in the base (inertial) frame; only the others are read
+        parent_rigid = {-1: True}
+        rigid = []
+        for i in range(n):
+            info = p.getJointInfo(rid, i, physicsClientId=cid)
+            parent_rigid[i] = info[2] == p.JOINT_FIXED and parent_rigid[info[16]]
+            if parent_rigid[i]:
+                rigid.append(i)
+        self._moving_links = [i for i in range(n) if not parent_rigid[i]]
+        self._moving_masses = [float(masses[i + 1]) for i in self._moving_links]
+        bpos, born = p.getBasePositionAndOrientation(rid, physicsClientId=cid)
+        rb = np.array(p.getMatrixFromQuaternion(born)).reshape(3, 3)
+        moment = np.zeros(3)
+        for i in rigid:
+            pos_i = np.array(p.getLinkState(rid, i, computeForwardKinematics=1, physicsClientId=cid)[0])
+            moment += masses[i + 1] * (rb.T @ (pos_i - np.array(bpos)))
+        self._rigid_mass = float(masses[0] + sum(masses[i + 1] for i in rigid))
+        self._rigid_moment = tuple(float(v) for v in moment)  # kg m about the base CoM, base frame
+        self._foot_slot = {side: self._moving_links.index(li) for side, li in self._foot_link.items()}
+        self._foot_offset = tuple(float(v) for v in FOOT_OFFSET)
         self._upper_motors = [
             (self._joint_index[nm], ang, model.joint(nm).effort)
             for nm, ang in HELD_UPPER_BODY_ANGLES.items()
-            if p.getJointInfo(rid, self._joint_index[nm], physicsClientId=cid)[2] == p.JOINT_REVOLUTE
+            if nm in self._joint_index  # (merged away in the rigid-upper-body URDFs)
+            and p.getJointInfo(rid, self._joint_index[nm], physicsClientId=cid)[2] == p.JOINT_REVOLUTE
         ]
 
     def reset(
@@ -352,7 +541,7 @@ class NaoBulletBackend:
         self.support_side = support_side
         self._support_pos = sup
         self._feet_world = {support_side: sup.copy(), -support_side: sw.copy()}
-        self._swing = SwingTrajectory(sw, cfg.swing_height)
+        self._swing = _ScalarSwing(sw, cfg.swing_height)
         self._x_des = x.copy()
         self._x_hat = x.copy()
         self.time = 0.0
@@ -411,26 +600,31 @@ class NaoBulletBackend:
         CoM offset in the torso frame.
         """
         kin = self.kin
-        lf, rf = feet[LEFT], feet[RIGHT]
+        lx, ly, lz = np.asarray(feet[LEFT], dtype=float).tolist()
+        rx, ry, rz = np.asarray(feet[RIGHT], dtype=float).tolist()
         cx, cy, cz = float(com[0]), float(com[1]), float(com[2])
         ox, oy, oz = self._com_offset
         for _ in range(iterations):
             tx, ty, tz = cx - ox, cy - oy, cz - oz
-            ql = kin.leg_ik_flat("left", (lf[0] - tx, lf[1] - ty, lf[2] - tz))
-            qr = kin.leg_ik_flat("right", (rf[0] - tx, rf[1] - ty, rf[2] - tz))
+            ql = kin.leg_ik_flat("left", (lx - tx, ly - ty, lz - tz))
+            qr = kin.leg_ik_flat("right", (rx - tx, ry - ty, rz - tz))
             ox, oy, oz = kin.com_from_legs_flat(ql, qr)
         self._com_offset = (ox, oy, oz)
         # the legs are solved for the torso before the last offset update; the residual CoM
         # error is the change of the offset in the last iteration (sub-mm, carried to the next cycle)
         return np.array([tx, ty, tz]), np.array(ql + qr)
 
-    def _hermite(self, q0, v0, q1, v1):
-        """Joint targets and velocities (lists per substep): cubic Hermite over one cycle."""
-        h = self._hermite_basis  # (ns, 7): h00, h10*dt, h01, h11*dt, dh00, dh10, dh11
-        dq = q1 - q0
-        qs = np.outer(h[:, 0], q0) + np.outer(h[:, 1], v0) + np.outer(h[:, 2], q1) + np.outer(h[:, 3], v1)
-        vs = np.outer(h[:, 4], -dq) + np.outer(h[:, 5], v0) + np.outer(h[:, 6], v1)
-        return qs.tolist(), vs.tolist()
+    def _hermite(self, q0, v0, q1, q_prev):
+        """Cubic Hermite over one cycle from ``(q0, v0)`` to ``(q1, v1)``.
+
+        ``v1`` is the second-order backward difference of ``q_prev, q0, q1``. Returns the joint
+        targets and velocities per substep (lists; substep ``i`` gets the path's position at its
+        start and its mean velocity over it) and ``v1`` (array).
+        """
+        ns = self.config.substeps
+        out = self._hermite_basis @ np.array((q0, v0, q1, q_prev))
+        lists = out[: 2 * ns].tolist()
+        return lists[:ns], lists[ns:], out[2 * ns]
 
     def _command(self, q_target, qd_target) -> None:
         cfg = self.config
@@ -454,43 +648,54 @@ class NaoBulletBackend:
         Units: m/s, m/s, m, m, s. Raises ValueError on a malformed or non-finite action.
         """
         a = np.asarray(action, dtype=float).reshape(-1)
-        if a.shape != (5,) or not np.all(np.isfinite(a)):
+        al = a.tolist()
+        if len(al) != 5 or not all(map(math.isfinite, al)):
             raise ValueError(
                 "action must be 5 finite numbers [u_x (m/s), u_y (m/s), landing_x (m), "
                 f"landing_y (m), remaining_time (s)], got {action!r}"
             )
         cfg = self.config
         dt = cfg.dt
-        u = a[:2]
-        remaining = max(a[4], dt)
+        remaining = max(al[4], dt)
         n_rem = max(1, int(round(remaining / dt)))
         touchdown = n_rem == 1
         # 1-2: estimate and desired LIPM state
         x_hat = self._x_hat
-        p_des_now = self._x_des[:, 2].copy()
-        self._x_des = x_hat @ self._A.T + u[:, None] * self._B
+        p_des_now = self._x_des[:, 2].copy() if cfg.dynamics_filter else None
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._A_rows
+        bb0, bb1, bb2 = self._B_vec
+        (xc, xv, xp), (yc, yv, yp) = x_hat.tolist()
+        ux, uy = al[0], al[1]
+        self._x_des = np.array((
+            (a0 * xc + a1 * xv + a2 * xp + bb0 * ux, b0 * xc + b1 * xv + b2 * xp + bb1 * ux,
+             c0 * xc + c1 * xv + c2 * xp + bb2 * ux),
+            (a0 * yc + a1 * yv + a2 * yp + bb0 * uy, b0 * yc + b1 * yv + b2 * yp + bb1 * uy,
+             c0 * yc + c1 * yv + c2 * yp + bb2 * uy),
+        ))  # x_hat A^T + u B per plane, in scalar math  # fmt: skip
         # 3: swing foot
-        target = self._support_pos[:2] + a[2:4]
+        sup = self._support_pos
+        target = (float(sup[0]) + al[2], float(sup[1]) + al[3])
         n_fly = n_rem - cfg.landing_lead
         if self._phase < cfg.lift_delay and n_fly >= 2:
             swing_pos = self._swing.pos  # load-transfer cycle: the old support foot stays down
         else:
             swing_pos = self._swing.advance(target, max(n_fly, 1) * dt, dt)
-        feet = {self.support_side: self._support_pos, -self.support_side: swing_pos}
+        feet = {self.support_side: sup, -self.support_side: swing_pos}
         # 4-5: posture
-        com = np.array([self._x_des[0, 0], self._x_des[1, 0], cfg.com_height])
-        dc_next = self._dynamics_correction(n_rem) if cfg.dynamics_filter else np.zeros(2)
-        com[:2] += dc_next
+        xd = self._x_des
+        if cfg.dynamics_filter:
+            dc_next = self._dynamics_correction(n_rem)
+            com = np.array([xd[0, 0] + dc_next[0], xd[1, 0] + dc_next[1], cfg.com_height])
+        else:
+            com = (float(xd[0, 0]), float(xd[1, 0]), cfg.com_height)
         torso, q = self._solve_posture(com, feet, cfg.com_iterations)
-        q = np.clip(q, self._q_cmd - self._vmax * dt, self._q_cmd + self._vmax * dt)
+        qc = self._q_cmd
+        q = np.minimum(np.maximum(q, qc - self._vmax_dt), qc + self._vmax_dt)
         hyp = 0.5 * (q[0] + q[6])  # one motor on the real robot
         q[0] = q[6] = hyp
         # 6: physics with targets interpolated over the substeps
         q0 = self._q_cmd
-        v0 = self._qd_cmd
-        # end velocity: second-order backward difference (targets are C1 across cycles)
-        v1 = (1.5 * q - 2.0 * q0 + 0.5 * self._q_prev) / dt
-        qs, vs = self._hermite(q0, v0, q, v1)
+        qs, vs, v1 = self._hermite(q0, self._qd_cmd, q, self._q_prev)
         cid, rid, idx = self.client, self.robot, self._leg_all
         ctrl, forces, kp, kd = p.POSITION_CONTROL, self._forces, self._kp, self._kd
         for qt, vt in zip(qs, vs, strict=True):
@@ -649,7 +854,7 @@ class NaoBulletBackend:
         self._support_pos = landed
         self._feet_world[new] = landed
         self._feet_world[-new] = old_pos
-        self._swing = SwingTrajectory(old_pos, self.config.swing_height)
+        self._swing = _ScalarSwing(old_pos, self.config.swing_height)
         self.step_index += 1
         self._dyn_last = self._dyn_step
         self._dyn_step = []
@@ -659,41 +864,72 @@ class NaoBulletBackend:
     # ------------------------------------------------------------------ sensing
     def _measure(self) -> None:
         cid, rid = self.client, self.robot
-        states = p.getLinkStates(rid, self._all_links, computeLinkVelocity=1, physicsClientId=cid)
+        # computeForwardKinematics=1: link states of the current joint state (the cached ones are
+        # those of the start of the last physics step, one substep older than the base state)
+        states = p.getLinkStates(
+            rid, self._moving_links, computeLinkVelocity=1, computeForwardKinematics=1, physicsClientId=cid
+        )
         bpos, born = p.getBasePositionAndOrientation(rid, physicsClientId=cid)
         bvel, bang = p.getBaseVelocity(rid, physicsClientId=cid)
-        pos = np.array([bpos] + [st[0] for st in states])
-        vel = np.array([bvel] + [st[6] for st in states])
-        m = self._masses
-        com = m @ pos / self._mass
-        com_vel = m @ vel / self._mass
+        # CoM and its velocity: the welded part (base and fixed links) from the base state
+        r = p.getMatrixFromQuaternion(born)
+        ux, uy, uz = self._rigid_moment
+        ox = r[0] * ux + r[1] * uy + r[2] * uz
+        oy = r[3] * ux + r[4] * uy + r[5] * uz
+        oz = r[6] * ux + r[7] * uy + r[8] * uz
+        mr = self._rigid_mass
+        wx, wy, wz = bang
+        sx, sy, sz = mr * bpos[0] + ox, mr * bpos[1] + oy, mr * bpos[2] + oz
+        vx = mr * bvel[0] + wy * oz - wz * oy
+        vy = mr * bvel[1] + wz * ox - wx * oz
+        vz = mr * bvel[2] + wx * oy - wy * ox
+        for m, st in zip(self._moving_masses, states, strict=True):
+            (cx, cy, cz), (dx, dy, dz) = st[0], st[6]
+            sx += m * cx
+            sy += m * cy
+            sz += m * cz
+            vx += m * dx
+            vy += m * dy
+            vz += m * dz
+        inv = 1.0 / self._mass
+        com = np.array((sx * inv, sy * inv, sz * inv))
+        com_vel = np.array((vx * inv, vy * inv, vz * inv))
         tpos, torn = p.multiplyTransforms(bpos, born, *self._base_local_inv, physicsClientId=cid)
         self._torso = (np.array(tpos), np.array(torn))
         feet = {}
-        for side, li in self._foot_link.items():
-            st = states[li]
-            r = np.array(p.getMatrixFromQuaternion(st[5])).reshape(3, 3)
-            feet[side] = (r, np.array(st[4]) + r @ FOOT_OFFSET)
+        fx, fy, fz = self._foot_offset
+        for side, slot in self._foot_slot.items():
+            st = states[slot]
+            (px, py, pz), (x, y, z, w) = st[4], st[5]
+            r00, r01, r02 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)
+            r10, r11, r12 = 2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)
+            r20, r21, r22 = 2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)
+            feet[side] = (
+                np.array(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))),
+                np.array((px + r00 * fx + r01 * fy + r02 * fz, py + r10 * fx + r11 * fy + r12 * fz,
+                          pz + r20 * fx + r21 * fy + r22 * fz)),
+            )  # fmt: skip
         self._foot_poses = feet
         contacts = p.getContactPoints(rid, self.ground, physicsClientId=cid)
-        fsum = 0.0
-        msum = np.zeros(2)
+        fsum = mx = my = 0.0
         per_foot = {LEFT: 0.0, RIGHT: 0.0}
         other = 0.0
-        lf, rf = self._foot_link[LEFT], self._foot_link[RIGHT]
+        lf, rf_link = self._foot_link[LEFT], self._foot_link[RIGHT]
         for c in contacts:
             f = c[9]
-            if c[3] == lf:
+            li = c[3]
+            if li == lf:
                 per_foot[LEFT] += f
-            elif c[3] == rf:
+            elif li == rf_link:
                 per_foot[RIGHT] += f
             else:
                 other += f
                 continue
             fsum += f
-            msum[0] += f * c[6][0]
-            msum[1] += f * c[6][1]
-        zmp = msum / fsum if fsum > 1e-6 else None
+            pa = c[6]
+            mx += f * pa[0]
+            my += f * pa[1]
+        zmp = np.array((mx / fsum, my / fsum)) if fsum > 1e-6 else None
         self._true = _Measurement(com=com, com_vel=com_vel, zmp=zmp, contact={**per_foot, "other": other})
         meas = self._true
         rng = self._rng
@@ -707,8 +943,8 @@ class NaoBulletBackend:
             )
         self._delay.append(meas)
         self._meas = self._delay[0]
-        rz = p.getMatrixFromQuaternion(torn)
-        tilt = math.acos(max(-1.0, min(1.0, rz[8])))
+        qx, qy = torn[0], torn[1]
+        tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (qx * qx + qy * qy))))  # torso z axis vs vertical
         self.torso_tilt = tilt
         if tpos[2] < cfg.fall_height or tilt > cfg.fall_tilt:
             self.fallen = True
@@ -717,14 +953,23 @@ class NaoBulletBackend:
         lc, lv, lp = self.config.state_feedback
         m = self._meas
         xd = self._x_des
-        x = xd.copy()
-        # the engine's own dynamics-filter offset is not a LIPM state error
-        dc = self._dc[1]
-        x[:, 0] += lc * (m.com[:2] - dc - xd[:, 0])
-        x[:, 1] += lv * (m.com_vel[:2] - (dc - self._dc[0]) / self.config.dt - xd[:, 1])
+        if self.config.dynamics_filter:
+            x = xd.copy()
+            # the engine's own dynamics-filter offset is not a LIPM state error
+            dc = self._dc[1]
+            x[:, 0] += lc * (m.com[:2] - dc - xd[:, 0])
+            x[:, 1] += lv * (m.com_vel[:2] - (dc - self._dc[0]) / self.config.dt - xd[:, 1])
+            if m.zmp is not None:
+                x[:, 2] += lp * (m.zmp - xd[:, 2])
+            return x
+        (cx, vx, px), (cy, vy, py) = xd.tolist()
+        mcx, mcy = float(m.com[0]), float(m.com[1])
+        mvx, mvy = float(m.com_vel[0]), float(m.com_vel[1])
         if m.zmp is not None:
-            x[:, 2] += lp * (m.zmp - xd[:, 2])
-        return x
+            mpx, mpy = float(m.zmp[0]), float(m.zmp[1])
+            px, py = px + lp * (mpx - px), py + lp * (mpy - py)
+        return np.array(((cx + lc * (mcx - cx), vx + lv * (mvx - vx), px),
+                         (cy + lc * (mcy - cy), vy + lv * (mvy - vy), py)))  # fmt: skip
 
     # ------------------------------------------------------------------ named quantities
     @property

@@ -19,9 +19,12 @@ Choices where the data is silent:
 * ``RHipYawPitch`` carries a ``<mimic>`` of ``LHipYawPitch`` (PyBullet ignores it; the walking
   engine commands both joints to the same angle).
 
-Two URDFs are shipped: :data:`URDF_PATH` (all 24 revolute joints) and
-:data:`RIGID_UPPER_URDF_PATH` (head and arm joints frozen at :data:`HELD_UPPER_BODY_ANGLES`:
-same masses and geometry, 12 motors instead of 24, which makes the physics about 1.5-2x cheaper).
+Three URDFs are shipped: :data:`URDF_PATH` (all 24 revolute joints),
+:data:`RIGID_UPPER_URDF_PATH` (head and arm joints frozen at :data:`HELD_UPPER_BODY_ANGLES` and
+merged into one link :data:`UPPER_BODY_LINK` fixed to the torso: same masses and geometry, 12
+motors instead of 24 and 13 links instead of 24, which makes the physics about 2-3x cheaper)
+and :data:`RIGID_UPPER_SOLES_URDF_PATH` (the same with collision shapes on the two feet only:
+for walking without anything that hits the body; ~13 % cheaper physics, measured).
 
 Regenerate the shipped URDFs with ``python -m nao_balance_env.backends.bullet.model``.
 """
@@ -39,13 +42,16 @@ import numpy as np
 __all__ = [
     "DATA_DIR",
     "FOOT_CENTER_X",
+    "FOOT_LINKS",
     "FOOT_SIZE",
     "FOOT_THICKNESS",
     "HELD_UPPER_BODY_ANGLES",
     "LEG_JOINTS",
     "PARAMETERS_PATH",
+    "RIGID_UPPER_SOLES_URDF_PATH",
     "RIGID_UPPER_URDF_PATH",
     "SOLE_DEPTH",
+    "UPPER_BODY_LINK",
     "URDF_PATH",
     "JointSpec",
     "LinkSpec",
@@ -88,7 +94,14 @@ HELD_UPPER_BODY_ANGLES = {
 """Head and arm joint angles (rad) held while walking: arms hanging beside the body."""
 
 RIGID_UPPER_URDF_PATH = DATA_DIR / "nao_h25_rigid_upper_body.urdf"
-"""Variant with head and arm joints fixed at :data:`HELD_UPPER_BODY_ANGLES` (12 motors, faster)."""
+"""Variant with head and arm joints fixed at :data:`HELD_UPPER_BODY_ANGLES` and merged into one link
+:data:`UPPER_BODY_LINK` (12 motors, 13 links, faster)."""
+
+RIGID_UPPER_SOLES_URDF_PATH = DATA_DIR / "nao_h25_rigid_upper_body_soles_only.urdf"
+""":data:`RIGID_UPPER_URDF_PATH` with collision shapes on the feet (``l_ankle``, ``r_ankle``) only."""
+
+FOOT_LINKS = ("l_ankle", "r_ankle")
+"""Names of the two foot links (the foot boxes, the only links that touch the ground while walking)."""
 
 LEG_JOINTS = {
     "left": ("LHipYawPitch", "LHipRoll", "LHipPitch", "LKneePitch", "LAnklePitch", "LAnkleRoll"),
@@ -301,19 +314,89 @@ def _matrix_rpy(m: np.ndarray) -> tuple:
     return (roll, pitch, yaw)
 
 
-def generate_urdf(model: NaoModel | None = None, frozen: dict | None = None) -> str:
+def _merged_upper_body(model: NaoModel, frozen: dict):
+    """Links welded to the root by frozen joints only, as one rigid body in the root frame.
+
+    Returns ``(names, mass, com (3,), inertia (3, 3) about the CoM, shapes)`` with the shapes
+    as ``(link name, kind, dims, xyz, rpy)`` in the root frame, or None if no link is welded.
+    """
+    frames = {model.root: (np.eye(3), np.zeros(3))}
+    for j in model.joints:
+        if j.parent in frames and j.name in frozen:
+            rp, pp = frames[j.parent]
+            r = rp @ _rpy_matrix(j.rpy) @ _rot_axis(j.axis, float(frozen[j.name]))
+            frames[j.child] = (r, pp + rp @ np.asarray(j.xyz))
+    names = [n for n in frames if n != model.root]
+    if not names:
+        return None
+    mass = sum(model.links[n].mass for n in names)
+    com = sum(model.links[n].mass * (frames[n][1] + frames[n][0] @ np.asarray(model.links[n].com)) for n in names) / mass
+    inertia = np.zeros((3, 3))
+    shapes = []
+    for n in names:
+        r, p = frames[n]
+        link = model.links[n]
+        ixx, ixy, ixz, iyy, iyz, izz = link.inertia
+        i_local = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        d = p + r @ np.asarray(link.com) - com
+        inertia += r @ i_local @ r.T + link.mass * (float(d @ d) * np.eye(3) - np.outer(d, d))
+        for kind, dims, xyz, rpy in _shapes(n):
+            shapes.append((n, kind, dims, p + r @ np.asarray(xyz), _matrix_rpy(r @ _rpy_matrix(rpy))))
+    return names, mass, com, inertia, shapes
+
+
+def _merged_link_lines(merged, collision_links) -> list:
+    """URDF lines of the merged upper-body link (see :func:`_merged_upper_body`)."""
+    _, mass, com, i, shapes = merged
+    lines = [
+        f'  <link name="{UPPER_BODY_LINK}">',
+        "    <inertial>",
+        f'      <origin xyz="{_v(com)}" rpy="0 0 0"/>',
+        f'      <mass value="{_f(mass)}"/>',
+        f'      <inertia ixx="{_f(i[0, 0])}" ixy="{_f(i[0, 1])}" ixz="{_f(i[0, 2])}" '
+        f'iyy="{_f(i[1, 1])}" iyz="{_f(i[1, 2])}" izz="{_f(i[2, 2])}"/>',
+        "    </inertial>",
+    ]
+    for src, kind, dims, xyz, rpy in shapes:
+        geom = _geometry(kind, dims)
+        origin = f'<origin xyz="{_v(xyz)}" rpy="{_v(rpy)}"/>'
+        lines.append(f'    <visual>{origin}<geometry>{geom}</geometry><material name="{_colour(src)}"/></visual>')
+        if collision_links is None or src in collision_links:
+            lines.append(f"    <collision>{origin}<geometry>{geom}</geometry></collision>")
+    lines.append("  </link>")
+    return lines
+
+
+UPPER_BODY_LINK = "upper_body"
+"""Name of the merged head-and-arms link of the ``merge_frozen`` URDFs (fixed to the torso)."""
+
+
+def generate_urdf(model: NaoModel | None = None, frozen: dict | None = None, collision_links=None,
+                  merge_frozen: bool = False) -> str:  # fmt: skip
     """The URDF text of the primitive-shape Nao H25 (deterministic: same data, same text).
 
     Args:
         model: parsed data (default: the shipped data).
         frozen: optional ``{joint name: angle (rad)}``; these revolute joints become fixed
             joints at that angle (used for the fast simulation variant with rigid arms/head).
+        collision_links: optional names of the links that get collision shapes (default:
+            all; visual shapes are always written).
+        merge_frozen: if True, the links welded to the torso by frozen joints (head and arms)
+            become one link :data:`UPPER_BODY_LINK` (their total mass, CoM and inertia, all
+            their shapes) on a fixed joint at the torso frame. The torso keeps its own mass.
+            Bullet's multibody cost grows with the number of links, fixed ones included: 13
+            links instead of 24 make a 3.33 ms physics step ~30 % cheaper (measured).
     """
     model = model or load_model()
     frozen = dict(frozen or {})
     unknown = set(frozen) - {j.name for j in model.movable_joints}
     if unknown:
         raise ValueError(f"cannot freeze unknown joints {sorted(unknown)}")
+    if collision_links is not None:
+        collision_links = set(collision_links)
+        unknown = collision_links - set(model.links)
+        if unknown:
+            raise ValueError(f"no links named {sorted(unknown)} for collision shapes")
     lines = [
         '<?xml version="1.0"?>',
         "<!-- Nao H25 (V4/V5) from nao_h25_parameters.json; primitive shapes only.",
@@ -322,7 +405,9 @@ def generate_urdf(model: NaoModel | None = None, frozen: dict | None = None) -> 
     ]
     for key, rgba in _COLOURS.items():
         lines.append(f'  <material name="{key}"><color rgba="{rgba}"/></material>')
-    link_order = [model.root] + [j.child for j in model.joints]
+    merged = _merged_upper_body(model, frozen) if merge_frozen else None
+    merged_names = set(merged[0]) if merged else set()
+    link_order = [model.root] + [j.child for j in model.joints if j.child not in merged_names]
     for name in link_order:
         link = model.links[name]
         ixx, ixy, ixz, iyy, iyz, izz = link.inertia
@@ -342,7 +427,8 @@ def generate_urdf(model: NaoModel | None = None, frozen: dict | None = None) -> 
                 f"    <visual>{origin}<geometry>{geom}</geometry>"
                 f'<material name="{_colour(name)}"/></visual>'
             )
-            lines.append(f"    <collision>{origin}<geometry>{geom}</geometry></collision>")
+            if collision_links is None or name in collision_links:
+                lines.append(f"    <collision>{origin}<geometry>{geom}</geometry></collision>")
         if name in ("l_ankle", "r_ankle"):
             lines.append(
                 f'    <contact><lateral_friction value="{_f(FOOT_LATERAL_FRICTION)}"/>'
@@ -350,7 +436,17 @@ def generate_urdf(model: NaoModel | None = None, frozen: dict | None = None) -> 
                 f'<rolling_friction value="{_f(FOOT_ROLLING_FRICTION)}"/></contact>'
             )
         lines.append("  </link>")
+        if merged and name == model.root:
+            lines.extend(_merged_link_lines(merged, collision_links))
+    if merged:
+        lines.append(f'  <joint name="{UPPER_BODY_LINK}_fixed" type="fixed">')
+        lines.append(f'    <parent link="{model.root}"/>')
+        lines.append(f'    <child link="{UPPER_BODY_LINK}"/>')
+        lines.append('    <origin xyz="0 0 0" rpy="0 0 0"/>')
+        lines.append("  </joint>")
     for j in model.joints:
+        if j.child in merged_names:
+            continue
         jtype, rpy = j.type, j.rpy
         if j.name in frozen:
             jtype = "fixed"
@@ -377,12 +473,14 @@ def shipped_urdfs() -> dict:
     """``{path: text}`` of every URDF this package ships, as the generator makes them now."""
     return {
         URDF_PATH: generate_urdf(),
-        RIGID_UPPER_URDF_PATH: generate_urdf(frozen=HELD_UPPER_BODY_ANGLES),
+        RIGID_UPPER_URDF_PATH: generate_urdf(frozen=HELD_UPPER_BODY_ANGLES, merge_frozen=True),
+        RIGID_UPPER_SOLES_URDF_PATH: generate_urdf(frozen=HELD_UPPER_BODY_ANGLES, collision_links=FOOT_LINKS,
+                                                   merge_frozen=True),  # fmt: skip
     }
 
 
 def write_urdf() -> list:
-    """(Re)write the shipped URDFs (:data:`URDF_PATH`, :data:`RIGID_UPPER_URDF_PATH`)."""
+    """(Re)write the shipped URDFs (:data:`URDF_PATH`, :data:`RIGID_UPPER_URDF_PATH`, :data:`RIGID_UPPER_SOLES_URDF_PATH`)."""
     out = []
     for path, text in shipped_urdfs().items():
         path.write_text(text)

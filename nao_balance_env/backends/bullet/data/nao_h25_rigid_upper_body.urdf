@@ -14,14 +14,36 @@
     <visual><origin xyz="-0.012 0 0.05" rpy="0 0 0"/><geometry><box size="0.085 0.12 0.19"/></geometry><material name="body"/></visual>
     <collision><origin xyz="-0.012 0 0.05" rpy="0 0 0"/><geometry><box size="0.085 0.12 0.19"/></geometry></collision>
   </link>
-  <link name="Neck">
+  <link name="upper_body">
     <inertial>
-      <origin xyz="-1e-05 0 -0.02742" rpy="0 0 0"/>
-      <mass value="0.07842"/>
-      <inertia ixx="1.60324e-05" ixy="1.57e-09" ixz="3.16276e-09" iyy="1.70394e-05" iyz="-5.295e-08" izz="5.53372e-06"/>
+      <origin xyz="0.0154483 0 0.0704969" rpy="0 0 0"/>
+      <mass value="1.84091"/>
+      <inertia ixx="0.0337125" ixy="2.0541e-05" ixz="0.00392916" iyy="0.0200645" iyz="-6.1436e-05" izz="0.017096"/>
     </inertial>
-    <visual><origin xyz="0 0 -0.02" rpy="0 0 0"/><geometry><cylinder radius="0.02" length="0.05"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0 -0.02" rpy="0 0 0"/><geometry><cylinder radius="0.02" length="0.05"/></geometry></collision>
+    <visual><origin xyz="0 0 0.1065" rpy="0 0 0"/><geometry><cylinder radius="0.02" length="0.05"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0 0.1065" rpy="0 0 0"/><geometry><cylinder radius="0.02" length="0.05"/></geometry></collision>
+    <visual><origin xyz="0 0.083 0.1" rpy="0 1.45 0"/><geometry><sphere radius="0.025"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 0.083 0.1" rpy="0 1.45 0"/><geometry><sphere radius="0.025"/></geometry></collision>
+    <visual><origin xyz="0 -0.083 0.1" rpy="0 1.45 0"/><geometry><sphere radius="0.025"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0 -0.083 0.1" rpy="0 1.45 0"/><geometry><sphere radius="0.025"/></geometry></collision>
+    <visual><origin xyz="0 0 0.1865" rpy="0 0 0"/><geometry><sphere radius="0.065"/></geometry><material name="body"/></visual>
+    <collision><origin xyz="0 0 0.1865" rpy="0 0 0"/><geometry><sphere radius="0.065"/></geometry></collision>
+    <visual><origin xyz="0.00590968 0.10895 0.0513155" rpy="3.02159 0.120796 3.14159"/><geometry><cylinder radius="0.025" length="0.08"/></geometry><material name="body"/></visual>
+    <collision><origin xyz="0.00590968 0.10895 0.0513155" rpy="3.02159 0.120796 3.14159"/><geometry><cylinder radius="0.025" length="0.08"/></geometry></collision>
+    <visual><origin xyz="0.00590968 -0.10895 0.0513155" rpy="-3.02159 0.120796 -3.14159"/><geometry><cylinder radius="0.025" length="0.08"/></geometry><material name="body"/></visual>
+    <collision><origin xyz="0.00590968 -0.10895 0.0513155" rpy="-3.02159 0.120796 -3.14159"/><geometry><cylinder radius="0.025" length="0.08"/></geometry></collision>
+    <visual><origin xyz="0.0111491 0.124265 0.00815307" rpy="-0.42155 1.40073 0.785716"/><geometry><sphere radius="0.02"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0.0111491 0.124265 0.00815307" rpy="-0.42155 1.40073 0.785716"/><geometry><sphere radius="0.02"/></geometry></collision>
+    <visual><origin xyz="0.0111491 -0.124265 0.00815307" rpy="0.42155 1.40073 -0.785716"/><geometry><sphere radius="0.02"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0.0111491 -0.124265 0.00815307" rpy="0.42155 1.40073 -0.785716"/><geometry><sphere radius="0.02"/></geometry></collision>
+    <visual><origin xyz="0.026694 0.124099 -0.0257081" rpy="-2.62144 0.155049 -1.92888"/><geometry><cylinder radius="0.022" length="0.05"/></geometry><material name="body"/></visual>
+    <collision><origin xyz="0.026694 0.124099 -0.0257081" rpy="-2.62144 0.155049 -1.92888"/><geometry><cylinder radius="0.022" length="0.05"/></geometry></collision>
+    <visual><origin xyz="0.026694 -0.124099 -0.0257081" rpy="2.62144 0.155049 1.92888"/><geometry><cylinder radius="0.022" length="0.05"/></geometry><material name="body"/></visual>
+    <collision><origin xyz="0.026694 -0.124099 -0.0257081" rpy="2.62144 0.155049 1.92888"/><geometry><cylinder radius="0.022" length="0.05"/></geometry></collision>
+    <visual><origin xyz="0.0589528 0.121034 -0.0796773" rpy="-1.2661 1.03007 -0.0947203"/><geometry><box size="0.07 0.05 0.035"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0.0589528 0.121034 -0.0796773" rpy="-1.2661 1.03007 -0.0947203"/><geometry><box size="0.07 0.05 0.035"/></geometry></collision>
+    <visual><origin xyz="0.0589528 -0.121034 -0.0796773" rpy="1.2661 1.03007 0.0947203"/><geometry><box size="0.07 0.05 0.035"/></geometry><material name="joint"/></visual>
+    <collision><origin xyz="0.0589528 -0.121034 -0.0796773" rpy="1.2661 1.03007 0.0947203"/><geometry><box size="0.07 0.05 0.035"/></geometry></collision>
   </link>
   <link name="LPelvis">
     <inertial>
@@ -41,33 +63,6 @@
     <visual><origin xyz="-0.005 0.008 0.022" rpy="0 0 0"/><geometry><cylinder radius="0.018" length="0.03"/></geometry><material name="joint"/></visual>
     <collision><origin xyz="-0.005 0.008 0.022" rpy="0 0 0"/><geometry><cylinder radius="0.018" length="0.03"/></geometry></collision>
   </link>
-  <link name="LShoulder">
-    <inertial>
-      <origin xyz="-0.00165 -0.02663 0.00014" rpy="0 0 0"/>
-      <mass value="0.09304"/>
-      <inertia ixx="1.83025e-05" ixy="2.06011e-06" ixz="1.88776e-09" iyy="1.39005e-05" iyz="-3.66592e-07" izz="2.01862e-05"/>
-    </inertial>
-    <visual><origin xyz="0 -0.015 0" rpy="0 0 0"/><geometry><sphere radius="0.025"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 -0.015 0" rpy="0 0 0"/><geometry><sphere radius="0.025"/></geometry></collision>
-  </link>
-  <link name="RShoulder">
-    <inertial>
-      <origin xyz="-0.00165 0.02663 0.00014" rpy="0 0 0"/>
-      <mass value="0.09304"/>
-      <inertia ixx="1.83025e-05" ixy="-2.06011e-06" ixz="1.88776e-09" iyy="1.39005e-05" iyz="3.66592e-07" izz="2.01862e-05"/>
-    </inertial>
-    <visual><origin xyz="0 0.015 0" rpy="0 0 0"/><geometry><sphere radius="0.025"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0 0.015 0" rpy="0 0 0"/><geometry><sphere radius="0.025"/></geometry></collision>
-  </link>
-  <link name="Head">
-    <inertial>
-      <origin xyz="-0.00112 0 0.05258" rpy="0 0 0"/>
-      <mass value="0.60533"/>
-      <inertia ixx="0.000957766" ixy="8.78814e-06" ixz="5.33702e-06" iyy="0.000816836" iyz="-2.99579e-05" izz="0.000984976"/>
-    </inertial>
-    <visual><origin xyz="0 0 0.06" rpy="0 0 0"/><geometry><sphere radius="0.065"/></geometry><material name="body"/></visual>
-    <collision><origin xyz="0 0 0.06" rpy="0 0 0"/><geometry><sphere radius="0.065"/></geometry></collision>
-  </link>
   <link name="LHip">
     <inertial>
       <origin xyz="-0.01549 0.00029 -0.00515" rpy="0 0 0"/>
@@ -85,24 +80,6 @@
     </inertial>
     <visual><origin xyz="-0.01 0 -0.005" rpy="0 0 0"/><geometry><sphere radius="0.025"/></geometry><material name="joint"/></visual>
     <collision><origin xyz="-0.01 0 -0.005" rpy="0 0 0"/><geometry><sphere radius="0.025"/></geometry></collision>
-  </link>
-  <link name="LBicep">
-    <inertial>
-      <origin xyz="0.02455 0.00563 0.0033" rpy="0 0 0"/>
-      <mass value="0.15777"/>
-      <inertia ixx="8.7181e-05" ixy="-2.53381e-05" ixz="-1.4213e-05" iyy="0.000274712" iyz="4.71439e-07" izz="0.000241812"/>
-    </inertial>
-    <visual><origin xyz="0.05 0.005 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.025" length="0.08"/></geometry><material name="body"/></visual>
-    <collision><origin xyz="0.05 0.005 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.025" length="0.08"/></geometry></collision>
-  </link>
-  <link name="RBicep">
-    <inertial>
-      <origin xyz="0.02455 -0.00563 0.0033" rpy="0 0 0"/>
-      <mass value="0.15777"/>
-      <inertia ixx="0.000103401" ixy="5.48849e-05" ixz="-1.32643e-05" iyy="0.00027077" iyz="9.16707e-06" izz="0.000254529"/>
-    </inertial>
-    <visual><origin xyz="0.05 -0.005 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.025" length="0.08"/></geometry><material name="body"/></visual>
-    <collision><origin xyz="0.05 -0.005 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.025" length="0.08"/></geometry></collision>
   </link>
   <link name="LThigh">
     <inertial>
@@ -122,24 +99,6 @@
     <visual><origin xyz="0 0 -0.05" rpy="0 0 0"/><geometry><cylinder radius="0.032" length="0.09"/></geometry><material name="body"/></visual>
     <collision><origin xyz="0 0 -0.05" rpy="0 0 0"/><geometry><cylinder radius="0.032" length="0.09"/></geometry></collision>
   </link>
-  <link name="LElbow">
-    <inertial>
-      <origin xyz="-0.02744 0 -0.00014" rpy="0 0 0"/>
-      <mass value="0.06483"/>
-      <inertia ixx="5.59588e-06" ixy="4.21e-09" ixz="2.92241e-07" iyy="2.66179e-05" iyz="-1.84e-09" izz="2.76294e-05"/>
-    </inertial>
-    <visual><origin xyz="-0.01 0 0" rpy="0 0 0"/><geometry><sphere radius="0.02"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="-0.01 0 0" rpy="0 0 0"/><geometry><sphere radius="0.02"/></geometry></collision>
-  </link>
-  <link name="RElbow">
-    <inertial>
-      <origin xyz="-0.02744 0 -0.00014" rpy="0 0 0"/>
-      <mass value="0.06483"/>
-      <inertia ixx="5.59588e-06" ixy="4.21e-09" ixz="2.92241e-07" iyy="2.66179e-05" iyz="-1.84e-09" izz="2.76294e-05"/>
-    </inertial>
-    <visual><origin xyz="-0.01 0 0" rpy="0 0 0"/><geometry><sphere radius="0.02"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="-0.01 0 0" rpy="0 0 0"/><geometry><sphere radius="0.02"/></geometry></collision>
-  </link>
   <link name="LTibia">
     <inertial>
       <origin xyz="0.00453 0.00225 -0.04936" rpy="0 0 0"/>
@@ -158,24 +117,6 @@
     <visual><origin xyz="0 0 -0.0515" rpy="0 0 0"/><geometry><cylinder radius="0.03" length="0.09"/></geometry><material name="body"/></visual>
     <collision><origin xyz="0 0 -0.0515" rpy="0 0 0"/><geometry><cylinder radius="0.03" length="0.09"/></geometry></collision>
   </link>
-  <link name="LForeArm">
-    <inertial>
-      <origin xyz="0.02556 0.00281 0.00076" rpy="0 0 0"/>
-      <mass value="0.07761"/>
-      <inertia ixx="2.46746e-05" ixy="3.23152e-06" ixz="1.58221e-06" iyy="3.83837e-05" iyz="1.39194e-07" izz="3.59708e-05"/>
-    </inertial>
-    <visual><origin xyz="0.028 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.022" length="0.05"/></geometry><material name="body"/></visual>
-    <collision><origin xyz="0.028 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.022" length="0.05"/></geometry></collision>
-  </link>
-  <link name="RForeArm">
-    <inertial>
-      <origin xyz="0.02556 -0.00281 0.00076" rpy="0 0 0"/>
-      <mass value="0.07761"/>
-      <inertia ixx="2.47331e-05" ixy="-3.2418e-06" ixz="9.06451e-07" iyy="3.84719e-05" iyz="-1.38804e-07" izz="3.59319e-05"/>
-    </inertial>
-    <visual><origin xyz="0.028 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.022" length="0.05"/></geometry><material name="body"/></visual>
-    <collision><origin xyz="0.028 0 0" rpy="0 1.5708 0"/><geometry><cylinder radius="0.022" length="0.05"/></geometry></collision>
-  </link>
   <link name="LAnklePitch">
     <inertial>
       <origin xyz="0.00045 0.00029 0.00685" rpy="0 0 0"/>
@@ -193,24 +134,6 @@
     </inertial>
     <visual><origin xyz="0 0 0.003" rpy="0 0 0"/><geometry><sphere radius="0.022"/></geometry><material name="joint"/></visual>
     <collision><origin xyz="0 0 0.003" rpy="0 0 0"/><geometry><sphere radius="0.022"/></geometry></collision>
-  </link>
-  <link name="l_wrist">
-    <inertial>
-      <origin xyz="0.03434 -0.00088 0.00308" rpy="0 0 0"/>
-      <mass value="0.18533"/>
-      <inertia ixx="6.86477e-05" ixy="1.15465e-07" ixz="-2.87254e-06" iyy="0.000135756" iyz="2.67539e-06" izz="0.000133228"/>
-    </inertial>
-    <visual><origin xyz="0.035 0 0" rpy="0 0 0"/><geometry><box size="0.07 0.05 0.035"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0.035 0 0" rpy="0 0 0"/><geometry><box size="0.07 0.05 0.035"/></geometry></collision>
-  </link>
-  <link name="r_wrist">
-    <inertial>
-      <origin xyz="0.03434 0.00088 0.00308" rpy="0 0 0"/>
-      <mass value="0.18533"/>
-      <inertia ixx="6.86477e-05" ixy="1.13165e-05" ixz="-2.87254e-06" iyy="0.000135756" iyz="3.68003e-06" izz="0.000133228"/>
-    </inertial>
-    <visual><origin xyz="0.035 0 0" rpy="0 0 0"/><geometry><box size="0.07 0.05 0.035"/></geometry><material name="joint"/></visual>
-    <collision><origin xyz="0.035 0 0" rpy="0 0 0"/><geometry><box size="0.07 0.05 0.035"/></geometry></collision>
   </link>
   <link name="l_ankle">
     <inertial>
@@ -232,10 +155,10 @@
     <collision><origin xyz="0.02 0 -0.03519" rpy="0 0 0"/><geometry><box size="0.15 0.089 0.02"/></geometry></collision>
     <contact><lateral_friction value="1"/><spinning_friction value="0.005"/><rolling_friction value="0"/></contact>
   </link>
-  <joint name="HeadYaw" type="fixed">
+  <joint name="upper_body_fixed" type="fixed">
     <parent link="torso"/>
-    <child link="Neck"/>
-    <origin xyz="0 0 0.1265" rpy="0 0 0"/>
+    <child link="upper_body"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
   </joint>
   <joint name="LHipYawPitch" type="revolute">
     <parent link="torso"/>
@@ -254,21 +177,6 @@
     <dynamics damping="0" friction="0"/>
     <mimic joint="LHipYawPitch" multiplier="1" offset="0"/>
   </joint>
-  <joint name="LShoulderPitch" type="fixed">
-    <parent link="torso"/>
-    <child link="LShoulder"/>
-    <origin xyz="0 0.098 0.1" rpy="0 1.45 0"/>
-  </joint>
-  <joint name="RShoulderPitch" type="fixed">
-    <parent link="torso"/>
-    <child link="RShoulder"/>
-    <origin xyz="0 -0.098 0.1" rpy="0 1.45 0"/>
-  </joint>
-  <joint name="HeadPitch" type="fixed">
-    <parent link="Neck"/>
-    <child link="Head"/>
-    <origin xyz="0 0 0" rpy="0 0 0"/>
-  </joint>
   <joint name="LHipRoll" type="revolute">
     <parent link="LPelvis"/>
     <child link="LHip"/>
@@ -284,16 +192,6 @@
     <axis xyz="1 0 0"/>
     <limit lower="-0.79046" upper="0.379435" effort="3.348" velocity="4.16174"/>
     <dynamics damping="0" friction="0"/>
-  </joint>
-  <joint name="LShoulderRoll" type="fixed">
-    <parent link="LShoulder"/>
-    <child link="LBicep"/>
-    <origin xyz="0 0 0" rpy="0 0 0.12"/>
-  </joint>
-  <joint name="RShoulderRoll" type="fixed">
-    <parent link="RShoulder"/>
-    <child link="RBicep"/>
-    <origin xyz="0 0 0" rpy="0 0 -0.12"/>
   </joint>
   <joint name="LHipPitch" type="revolute">
     <parent link="LHip"/>
@@ -311,16 +209,6 @@
     <limit lower="-1.53589" upper="0.48398" effort="3.0226" velocity="6.40239"/>
     <dynamics damping="0" friction="0"/>
   </joint>
-  <joint name="LElbowYaw" type="fixed">
-    <parent link="LBicep"/>
-    <child link="LElbow"/>
-    <origin xyz="0.105 0.015 0" rpy="-1.2 0 0"/>
-  </joint>
-  <joint name="RElbowYaw" type="fixed">
-    <parent link="RBicep"/>
-    <child link="RElbow"/>
-    <origin xyz="0.105 -0.015 0" rpy="1.2 0 0"/>
-  </joint>
   <joint name="LKneePitch" type="revolute">
     <parent link="LThigh"/>
     <child link="LTibia"/>
@@ -337,16 +225,6 @@
     <limit lower="-0.0923279" upper="2.11255" effort="3.0226" velocity="6.40239"/>
     <dynamics damping="0" friction="0"/>
   </joint>
-  <joint name="LElbowRoll" type="fixed">
-    <parent link="LElbow"/>
-    <child link="LForeArm"/>
-    <origin xyz="0 0 0" rpy="0 0 -0.45"/>
-  </joint>
-  <joint name="RElbowRoll" type="fixed">
-    <parent link="RElbow"/>
-    <child link="RForeArm"/>
-    <origin xyz="0 0 0" rpy="0 0 0.45"/>
-  </joint>
   <joint name="LAnklePitch" type="revolute">
     <parent link="LTibia"/>
     <child link="LAnklePitch"/>
@@ -362,16 +240,6 @@
     <axis xyz="0 1 0"/>
     <limit lower="-1.1863" upper="0.932006" effort="3.0226" velocity="6.40239"/>
     <dynamics damping="0" friction="0"/>
-  </joint>
-  <joint name="LWristYaw" type="fixed">
-    <parent link="LForeArm"/>
-    <child link="l_wrist"/>
-    <origin xyz="0.05595 0 0" rpy="0 0 0"/>
-  </joint>
-  <joint name="RWristYaw" type="fixed">
-    <parent link="RForeArm"/>
-    <child link="r_wrist"/>
-    <origin xyz="0.05595 0 0" rpy="0 0 0"/>
   </joint>
   <joint name="LAnkleRoll" type="revolute">
     <parent link="LAnklePitch"/>
