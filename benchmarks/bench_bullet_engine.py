@@ -9,7 +9,7 @@ the former reference (PGS solver, 10 substeps, 50 iterations).
     PYTHONPATH=. python3 benchmarks/bench_bullet_engine.py [--seconds 20] [--no-push]
 
 The first figure ("engine wall time") is measured with ``run_nominal_walk``, whose per-cycle
-logging (a second reference evaluation, foot tilt and slide bookkeeping) is counted in; the
+logging (foot tilt and slide bookkeeping, copies of the logged quantities) is counted in; the
 lean loop and "inside the engine's step()" lines separate the engine's own cost.
 """
 

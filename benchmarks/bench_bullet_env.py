@@ -4,13 +4,14 @@ Prints the real-time factor per core of ``NaoBalance-v0`` with the ``thesis`` pl
 loop (simulated seconds per wall-clock second, one process), and the resident memory and open
 PyBullet clients after 200 make/reset/close cycles.
 
-Run: ``python3 benchmarks/bench_bullet_env.py [--seconds 10] [--cycles 200]``
+Run: ``python3 benchmarks/bench_bullet_env.py [--seconds 10] [--repeats 3] [--cycles 200]``
 """
 
 from __future__ import annotations
 
 import argparse
 import resource
+import statistics
 import time
 
 import gymnasium as gym
@@ -33,19 +34,24 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=10.0)
     ap.add_argument("--cycles", type=int, default=200)
     ap.add_argument("--controller", default="thesis")
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs of --seconds each")
     args = ap.parse_args()
     env = gym.make("NaoBalance-v0", max_episode_steps=100000)
     ctl = controllers.make(args.controller, env)
     obs, _ = env.reset(seed=0)
     n = int(round(args.seconds / 0.01))
-    t0 = time.perf_counter()
-    for _ in range(n):
-        obs, _, term, _, _ = env.step(ctl.predict(obs)[0])
-        if term:
-            obs, _ = env.reset()
-    wall = time.perf_counter() - t0
+    factors = []
+    for _ in range(args.repeats):  # the walk goes on; each repeat times n more cycles
+        t0 = time.perf_counter()
+        for _ in range(n):
+            obs, _, term, _, _ = env.step(ctl.predict(obs)[0])
+            if term:
+                obs, _ = env.reset()
+        factors.append(args.seconds / (time.perf_counter() - t0))
     env.close()
-    print(f"NaoBalance-v0 with {args.controller} in the loop: {args.seconds / wall:.2f}x real time per core")
+    print(f"NaoBalance-v0 with {args.controller} in the loop: real-time factor per core "
+          f"median {statistics.median(factors):.2f}x, best {max(factors):.2f}x, worst {min(factors):.2f}x "
+          f"over {args.repeats} runs of {args.seconds:g} s (goal >= 10x)")
     ids = []
     start = rss_mb()
     for k in range(args.cycles):

@@ -46,7 +46,7 @@ from .backends.bullet.engine import BulletConfig, NaoBulletBackend
 from .backends.lipm import periodic_initial_state
 from .config import LEFT, BalanceConfig
 from .envs import BalanceEnv
-from .gait import nominal_landing, polygon_margin
+from .gait import nominal_landing
 from .gait_state import GaitTracker
 
 __all__ = ["NaoBalanceEnv", "PROPRIOCEPTION_NAMES"]
@@ -194,8 +194,8 @@ class NaoBalanceEnv(BalanceEnv):
         gait = self.gait
         c = self.config
         elapsed = int(gait.elapsed[0])
-        nominal = gait.nominal_landing()[0]
-        act = gait.clip(a)
+        nominal = gait.nominal_landing_for(int(gait.side[0]))
+        act = gait.clip(a, checked=True)  # _check_action validated it
         pushed = self._start_pushes()
         balls = self._update_balls()
         be = self.backend
@@ -206,7 +206,12 @@ class NaoBalanceEnv(BalanceEnv):
         landed = be.support_foot_position[None, :2] if td else None
         gait.advance(act, be.desired_state[None, :, 2], landed_world=landed)
         cop = be.zmp
-        margin = float(polygon_margin(cop - foot, c.polygon_x, c.polygon_y)) if cop is not None else float("nan")
+        if cop is None:
+            margin = float("nan")
+        else:  # polygon_margin of one point, in plain floats
+            zx, zy = float(cop[0] - foot[0]), float(cop[1] - foot[1])
+            (x0, x1), (y0, y1) = c.polygon_x, c.polygon_y
+            margin = min(zx - x0, x1 - zx, zy - y0, y1 - zy)
         terminated = bool(be.fallen)
         planned = (elapsed + int(act.remaining[0])) * c.dt
         reward, terms = self._reward(terminated, 0.0 if math.isnan(margin) else margin, act.u[0], act.landing[0],

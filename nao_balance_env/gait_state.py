@@ -75,6 +75,10 @@ class GaitTracker:
         self._limits = {s: np.array(landing_limits(c, s)) for s in (LEFT, -LEFT)}  # (plane, lo/hi)
         # row 0: left support, row 1: right support
         self._limits_rows = np.stack([self._limits[LEFT], self._limits[-LEFT]])
+        # bounds of the first four action entries [u_x, u_y, landing_x, landing_y] per side row
+        rate = c.zmp_rate_limit
+        self._action_lo = np.array([[-rate, -rate, *self._limits[s][:, 0]] for s in (LEFT, -LEFT)])
+        self._action_hi = np.array([[rate, rate, *self._limits[s][:, 1]] for s in (LEFT, -LEFT)])
         # the observation entries that depend on the support side only, one template row per side
         ix = self.index
         self._templates = np.zeros((2, ix.dim))
@@ -130,22 +134,24 @@ class GaitTracker:
         hi = np.maximum(lo, c.step_cycles_max - self.elapsed)
         return lo, hi
 
-    def clip(self, actions) -> ClippedAction:
-        """Apply the gait rules to validated actions ``(n, 5)`` (no state change)."""
+    def clip(self, actions, checked: bool = False) -> ClippedAction:
+        """Apply the gait rules to actions ``(n, 5)`` (no state change); ``checked=True`` skips
+        :func:`validate_actions` for a float64 array the caller has already validated."""
         c = self.config
-        a = validate_actions(actions, self.n)
-        u = np.minimum(np.maximum(a[:, 0:2], -c.zmp_rate_limit), c.zmp_rate_limit)
-        lim = self.landing_bounds()
-        landing = np.minimum(np.maximum(a[:, 2:4], lim[:, :, 0]), lim[:, :, 1])
+        a = actions if checked else validate_actions(actions, self.n)
+        row = (self.side != LEFT).astype(np.intp)
+        # ZMP-rate saturation and landing limits (with no crossing) in one clip of four entries
+        ul = np.minimum(np.maximum(a[:, 0:4], self._action_lo[row]), self._action_hi[row])
+        changed = ul != a[:, 0:4]
         r_req = np.rint(a[:, 4] / c.dt).astype(np.int64)
         lo, hi = self.remaining_bounds()
         remaining = np.minimum(np.maximum(r_req, lo), hi)
         return ClippedAction(
-            u=u,
-            landing=landing,
+            u=ul[:, 0:2],
+            landing=ul[:, 2:4],
             remaining=remaining,
-            u_clipped=np.any(u != a[:, 0:2], axis=1),
-            landing_clipped=np.any(landing != a[:, 2:4], axis=1),
+            u_clipped=changed[:, 0:2].any(axis=1),
+            landing_clipped=changed[:, 2:4].any(axis=1),
             remaining_clipped=remaining != r_req,
         )
 

@@ -207,7 +207,7 @@ def reproduce_thesis(
         if beta is None:
             counts[name][sigma] = k
         else:
-            sweep_rows.append({"beta_si_per_m2": beta, "beta_thesis_units": beta * 1e-6, "sigma_mm": 3.0, "thesis": k,
+            sweep_rows.append({"beta_si_per_m2": beta, "beta_thesis_units": float(f"{beta * 1e-6:.6g}"), "sigma_mm": 3.0, "thesis": k,
                                "episodes": int(episodes)})  # fmt: skip
     rows_53 = [{"sigma_mm": round(s * 1e3, 6), **{n: counts[n][float(s)] for n in PLANNERS}} for s in sigmas]
     tables["5_3"] = rows_53

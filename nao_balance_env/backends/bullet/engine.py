@@ -105,18 +105,23 @@ def _quiet_c_stdout(active: bool = True):
         os.close(devnull)
 
 
-def _quintic(x0: float, v0: float, a0: float, xf: float, t_final: float, t: float):
-    """Scalar :func:`~.swing.quintic_step` (same formulas and operation order, Python floats)."""
+def _quintic(x0: float, v0: float, a0: float, xf: float, t_final: float, t: float, den: tuple, tp: tuple):
+    """Scalar :func:`~.swing.quintic_step` (same formulas and operation order, Python floats).
+
+    ``den = (2 T^3, 2 T^4, 2 T^5)`` for ``T = t_final`` and ``tp = (t^3, t^4, t^5)`` are passed
+    in, computed once for the axes that share them.
+    """
     if t >= t_final - 1e-12:
         return xf, 0.0, 0.0
     T = t_final
     h = xf - x0
-    c3 = (20 * h - 12 * v0 * T - 3 * a0 * T * T) / (2 * T**3)
-    c4 = (-30 * h + 16 * v0 * T + 3 * a0 * T * T) / (2 * T**4)
-    c5 = (12 * h - 6 * v0 * T - a0 * T * T) / (2 * T**5)
-    x = x0 + v0 * t + 0.5 * a0 * t * t + c3 * t**3 + c4 * t**4 + c5 * t**5
-    v = v0 + a0 * t + 3 * c3 * t * t + 4 * c4 * t**3 + 5 * c5 * t**4
-    a = a0 + 6 * c3 * t + 12 * c4 * t * t + 20 * c5 * t**3
+    c3 = (20 * h - 12 * v0 * T - 3 * a0 * T * T) / den[0]
+    c4 = (-30 * h + 16 * v0 * T + 3 * a0 * T * T) / den[1]
+    c5 = (12 * h - 6 * v0 * T - a0 * T * T) / den[2]
+    t3, t4, t5 = tp
+    x = x0 + v0 * t + 0.5 * a0 * t * t + c3 * t3 + c4 * t4 + c5 * t5
+    v = v0 + a0 * t + 3 * c3 * t * t + 4 * c4 * t3 + 5 * c5 * t4
+    a = a0 + 6 * c3 * t + 12 * c4 * t * t + 20 * c5 * t3
     return x, v, a
 
 
@@ -124,26 +129,52 @@ class _ScalarSwing(SwingTrajectory):
     """:class:`~.swing.SwingTrajectory` with :meth:`advance` in scalar math (the engine's hot path).
 
     Same trajectory (formulas and operation order of ``swing.py``); about 10x cheaper than the
-    numpy version on 2- and 1-element arrays (100 us -> ~10 us per cycle, measured).
+    numpy version on 2- and 1-element arrays (100 us -> ~10 us per cycle, measured). The state
+    is kept as float tuples; :attr:`vel` and :attr:`acc` are arrays built on access.
     """
+
+    def __init__(self, start, swing_height: float):
+        self._tp = (None, ())
+        super().__init__(start, swing_height)
+        self._p = tuple(self.pos.tolist())
+
+    @property
+    def vel(self) -> np.ndarray:
+        return np.array(self._v)
+
+    @vel.setter
+    def vel(self, value) -> None:
+        self._v = tuple(np.asarray(value, dtype=float).tolist())
+
+    @property
+    def acc(self) -> np.ndarray:
+        return np.array(self._a)
+
+    @acc.setter
+    def acc(self, value) -> None:
+        self._a = tuple(np.asarray(value, dtype=float).tolist())
 
     def advance(self, target_xy, remaining: float, dt: float) -> np.ndarray:
         remaining = max(float(remaining), dt)
-        (px, py, pz), (vx, vy, vz), (ax, ay, az) = self.pos.tolist(), self.vel.tolist(), self.acc.tolist()
+        if self._tp[0] != dt:
+            self._tp = (dt, (dt**3, dt**4, dt**5))
+        tp = self._tp[1]
+        (px, py, pz), (vx, vy, vz), (ax, ay, az) = self._p, self._v, self._a
         tx, ty = float(target_xy[0]), float(target_xy[1])
-        x, vx, ax = _quintic(px, vx, ax, tx, remaining, dt)
-        y, vy, ay = _quintic(py, vy, ay, ty, remaining, dt)
+        den = (2 * remaining**3, 2 * remaining**4, 2 * remaining**5)
+        x, vx, ax = _quintic(px, vx, ax, tx, remaining, dt, den, tp)
+        y, vy, ay = _quintic(py, vy, ay, ty, remaining, dt, den, tp)
         t_apex = 0.5 * (self.elapsed + remaining) - self.elapsed
         if not self._descending and t_apex > 0.5 * dt:
-            z, vz, az = _quintic(pz, vz, az, self.ground_z + self.swing_height, t_apex, dt)
+            den = (2 * t_apex**3, 2 * t_apex**4, 2 * t_apex**5)
+            z, vz, az = _quintic(pz, vz, az, self.ground_z + self.swing_height, t_apex, dt, den, tp)
             if t_apex <= 1.5 * dt:
                 self._descending = True
         else:
             self._descending = True
-            z, vz, az = _quintic(pz, vz, az, self.ground_z, remaining, dt)
-        self.pos = np.array((x, y, z))
-        self.vel = np.array((vx, vy, vz))
-        self.acc = np.array((ax, ay, az))
+            z, vz, az = _quintic(pz, vz, az, self.ground_z, remaining, dt, den, tp)
+        self._p, self._v, self._a = (x, y, z), (vx, vy, vz), (ax, ay, az)
+        self.pos = np.array(self._p)
         self.elapsed += dt
         return self.pos
 
@@ -157,9 +188,11 @@ class BulletConfig:
         substeps: physics steps per control cycle (physics step ``dt / substeps``). Default 3
             (3.33 ms), with ``solver="dantzig"`` and the merged rigid upper body
             (:data:`~.model.RIGID_UPPER_URDF_PATH`). Measured on the 2-core VM (timings vary by
-            +-30 % from run to run), nominal 30 mm/step walk: ``stepSimulation`` 0.39-0.47 ms
-            per cycle, the engine with the nominal plan 0.7-0.95 ms per cycle (10.5-14x real
-            time per core; was 8 PGS substeps: 2.3 ms raw, 3.1 ms, 3.2x). 60 s walks: ZMP (CoP)
+            +-30 % from run to run), nominal 30 mm/step walk: ``stepSimulation`` 0.26-0.47 ms
+            per cycle; :meth:`NaoBulletBackend.step` costs 1.36-1.43x that (0.1-0.17 ms of
+            Python and other PyBullet calls per cycle), the engine with the nominal plan
+            0.38-0.59 ms per cycle in a lean loop (17-26x real time per core; was 8 PGS
+            substeps: 2.3 ms raw, 3.1 ms, 3.2x). 60 s walks: ZMP (CoP)
             - reference RMS x/y forward 14.4/16.6 mm, in place 3.3/16.5 mm (was 15.9/20.1 and
             8.3/28.1), CoM RMS 0.30/0.33 and 0.10/0.34 mm (was 0.47/0.49, 0.24/0.63), sole tilt
             0.03 deg (was 0.14), slide 0.02 mm/step (was 0.03-0.12); fall / no fall after 16
@@ -322,12 +355,18 @@ class BulletConfig:
         return min(1.0, self.physics_dt / self.joint_time_constant)
 
 
-@dataclass
+@dataclass(slots=True)
 class _Measurement:
     com: np.ndarray
     com_vel: np.ndarray
     zmp: np.ndarray | None
     contact: dict = field(default_factory=dict)
+    planar: tuple = ()  # (com x, y, com_vel x, y, zmp x, y) as floats for the estimator; zmp None in the air
+
+    def __post_init__(self):
+        if not self.planar:
+            z = (None, None) if self.zmp is None else tuple(self.zmp.tolist())
+            self.planar = (*self.com[:2].tolist(), *self.com_vel[:2].tolist(), *z)
 
 
 class NaoBulletBackend:
@@ -542,8 +581,9 @@ class NaoBulletBackend:
         self._support_pos = sup
         self._feet_world = {support_side: sup.copy(), -support_side: sw.copy()}
         self._swing = _ScalarSwing(sw, cfg.swing_height)
-        self._x_des = x.copy()
-        self._x_hat = x.copy()
+        # LIPM states as ((c, c_dot, p) x, (c, c_dot, p) y) float tuples (scalar math in step())
+        self._x_des = tuple(map(tuple, x.tolist()))
+        self._x_hat = self._x_des
         self.time = 0.0
         self.step_index = 0
         self.cycle = 0
@@ -600,15 +640,21 @@ class NaoBulletBackend:
         CoM offset in the torso frame.
         """
         kin = self.kin
+        # Kinematics.leg_ik_flat / com_from_legs_flat on their precomputed leg constants
+        ik, moment = kin._leg_ik_flat, kin._leg_moment_flat
+        kl, kr = kin._flat["left"], kin._flat["right"]
+        ux, uy, uz = kin._upper_moment
+        inv = 1.0 / kin.total_mass
         lx, ly, lz = np.asarray(feet[LEFT], dtype=float).tolist()
         rx, ry, rz = np.asarray(feet[RIGHT], dtype=float).tolist()
         cx, cy, cz = float(com[0]), float(com[1]), float(com[2])
         ox, oy, oz = self._com_offset
         for _ in range(iterations):
             tx, ty, tz = cx - ox, cy - oy, cz - oz
-            ql = kin.leg_ik_flat("left", (lx - tx, ly - ty, lz - tz))
-            qr = kin.leg_ik_flat("right", (rx - tx, ry - ty, rz - tz))
-            ox, oy, oz = kin.com_from_legs_flat(ql, qr)
+            ql = ik(kl, lx - tx, ly - ty, lz - tz)
+            qr = ik(kr, rx - tx, ry - ty, rz - tz)
+            mx, my, mz = moment(kr, qr, *moment(kl, ql, ux, uy, uz))
+            ox, oy, oz = mx * inv, my * inv, mz * inv
         self._com_offset = (ox, oy, oz)
         # the legs are solved for the torso before the last offset update; the residual CoM
         # error is the change of the offset in the last iteration (sub-mm, carried to the next cycle)
@@ -647,8 +693,10 @@ class NaoBulletBackend:
 
         Units: m/s, m/s, m, m, s. Raises ValueError on a malformed or non-finite action.
         """
-        a = np.asarray(action, dtype=float).reshape(-1)
-        al = a.tolist()
+        if type(action) is np.ndarray and action.dtype == np.float64 and action.ndim == 1:
+            al = action.tolist()  # the common case, without a conversion
+        else:
+            al = np.asarray(action, dtype=float).reshape(-1).tolist()
         if len(al) != 5 or not all(map(math.isfinite, al)):
             raise ValueError(
                 "action must be 5 finite numbers [u_x (m/s), u_y (m/s), landing_x (m), "
@@ -660,18 +708,16 @@ class NaoBulletBackend:
         n_rem = max(1, int(round(remaining / dt)))
         touchdown = n_rem == 1
         # 1-2: estimate and desired LIPM state
-        x_hat = self._x_hat
-        p_des_now = self._x_des[:, 2].copy() if cfg.dynamics_filter else None
+        p_des_now = np.array((self._x_des[0][2], self._x_des[1][2])) if cfg.dynamics_filter else None
         (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._A_rows
         bb0, bb1, bb2 = self._B_vec
-        (xc, xv, xp), (yc, yv, yp) = x_hat.tolist()
+        (xc, xv, xp), (yc, yv, yp) = self._x_hat
         ux, uy = al[0], al[1]
-        self._x_des = np.array((
-            (a0 * xc + a1 * xv + a2 * xp + bb0 * ux, b0 * xc + b1 * xv + b2 * xp + bb1 * ux,
-             c0 * xc + c1 * xv + c2 * xp + bb2 * ux),
-            (a0 * yc + a1 * yv + a2 * yp + bb0 * uy, b0 * yc + b1 * yv + b2 * yp + bb1 * uy,
-             c0 * yc + c1 * yv + c2 * yp + bb2 * uy),
-        ))  # x_hat A^T + u B per plane, in scalar math  # fmt: skip
+        dcx, dcy = a0 * xc + a1 * xv + a2 * xp + bb0 * ux, a0 * yc + a1 * yv + a2 * yp + bb0 * uy
+        self._x_des = (
+            (dcx, b0 * xc + b1 * xv + b2 * xp + bb1 * ux, c0 * xc + c1 * xv + c2 * xp + bb2 * ux),
+            (dcy, b0 * yc + b1 * yv + b2 * yp + bb1 * uy, c0 * yc + c1 * yv + c2 * yp + bb2 * uy),
+        )  # x_hat A^T + u B per plane, in scalar math
         # 3: swing foot
         sup = self._support_pos
         target = (float(sup[0]) + al[2], float(sup[1]) + al[3])
@@ -682,12 +728,11 @@ class NaoBulletBackend:
             swing_pos = self._swing.advance(target, max(n_fly, 1) * dt, dt)
         feet = {self.support_side: sup, -self.support_side: swing_pos}
         # 4-5: posture
-        xd = self._x_des
         if cfg.dynamics_filter:
             dc_next = self._dynamics_correction(n_rem)
-            com = np.array([xd[0, 0] + dc_next[0], xd[1, 0] + dc_next[1], cfg.com_height])
+            com = np.array([dcx + dc_next[0], dcy + dc_next[1], cfg.com_height])
         else:
-            com = (float(xd[0, 0]), float(xd[1, 0]), cfg.com_height)
+            com = (dcx, dcy, cfg.com_height)
         torso, q = self._solve_posture(com, feet, cfg.com_iterations)
         qc = self._q_cmd
         q = np.minimum(np.maximum(q, qc - self._vmax_dt), qc + self._vmax_dt)
@@ -883,8 +928,8 @@ class NaoBulletBackend:
         vx = mr * bvel[0] + wy * oz - wz * oy
         vy = mr * bvel[1] + wz * ox - wx * oz
         vz = mr * bvel[2] + wx * oy - wy * ox
-        for m, st in zip(self._moving_masses, states, strict=True):
-            (cx, cy, cz), (dx, dy, dz) = st[0], st[6]
+        # link state: (CoM position, ..., CoM linear velocity, angular velocity)
+        for m, ((cx, cy, cz), _, _, _, _, _, (dx, dy, dz), _) in zip(self._moving_masses, states, strict=True):
             sx += m * cx
             sy += m * cy
             sz += m * cz
@@ -892,36 +937,26 @@ class NaoBulletBackend:
             vy += m * dy
             vz += m * dz
         inv = 1.0 / self._mass
-        com = np.array((sx * inv, sy * inv, sz * inv))
-        com_vel = np.array((vx * inv, vy * inv, vz * inv))
+        sx, sy, vx, vy = sx * inv, sy * inv, vx * inv, vy * inv
+        com = np.array((sx, sy, sz * inv))
+        com_vel = np.array((vx, vy, vz * inv))
         tpos, torn = p.multiplyTransforms(bpos, born, *self._base_local_inv, physicsClientId=cid)
-        self._torso = (np.array(tpos), np.array(torn))
-        feet = {}
-        fx, fy, fz = self._foot_offset
-        for side, slot in self._foot_slot.items():
-            st = states[slot]
-            (px, py, pz), (x, y, z, w) = st[4], st[5]
-            r00, r01, r02 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)
-            r10, r11, r12 = 2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)
-            r20, r21, r22 = 2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)
-            feet[side] = (
-                np.array(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))),
-                np.array((px + r00 * fx + r01 * fy + r02 * fz, py + r10 * fx + r11 * fy + r12 * fz,
-                          pz + r20 * fx + r21 * fy + r22 * fz)),
-            )  # fmt: skip
-        self._foot_poses = feet
+        # torso and foot poses as arrays only when asked for (torso_pose, foot_poses)
+        self._torso_raw = (tpos, torn)
+        self._torso = None
+        self._link_states = states
+        self._foot_poses = None
         contacts = p.getContactPoints(rid, self.ground, physicsClientId=cid)
         fsum = mx = my = 0.0
-        per_foot = {LEFT: 0.0, RIGHT: 0.0}
-        other = 0.0
+        f_left = f_right = other = 0.0
         lf, rf_link = self._foot_link[LEFT], self._foot_link[RIGHT]
         for c in contacts:
             f = c[9]
             li = c[3]
             if li == lf:
-                per_foot[LEFT] += f
+                f_left += f
             elif li == rf_link:
-                per_foot[RIGHT] += f
+                f_right += f
             else:
                 other += f
                 continue
@@ -929,8 +964,13 @@ class NaoBulletBackend:
             pa = c[6]
             mx += f * pa[0]
             my += f * pa[1]
-        zmp = np.array((mx / fsum, my / fsum)) if fsum > 1e-6 else None
-        self._true = _Measurement(com=com, com_vel=com_vel, zmp=zmp, contact={**per_foot, "other": other})
+        if fsum > 1e-6:
+            mx, my = mx / fsum, my / fsum
+            zmp = np.array((mx, my))
+        else:
+            mx = my = zmp = None
+        self._true = _Measurement(com, com_vel, zmp, {LEFT: f_left, RIGHT: f_right, "other": other},
+                                  (sx, sy, vx, vy, mx, my))
         meas = self._true
         rng = self._rng
         cfg = self.config
@@ -949,11 +989,12 @@ class NaoBulletBackend:
         if tpos[2] < cfg.fall_height or tilt > cfg.fall_tilt:
             self.fallen = True
 
-    def _estimate(self) -> np.ndarray:
+    def _estimate(self) -> tuple:
+        """Estimated LIPM state ``((c, c_dot, p) x, (c, c_dot, p) y)`` (floats) from the prediction and sensing."""
         lc, lv, lp = self.config.state_feedback
         m = self._meas
-        xd = self._x_des
         if self.config.dynamics_filter:
+            xd = np.array(self._x_des)
             x = xd.copy()
             # the engine's own dynamics-filter offset is not a LIPM state error
             dc = self._dc[1]
@@ -961,15 +1002,13 @@ class NaoBulletBackend:
             x[:, 1] += lv * (m.com_vel[:2] - (dc - self._dc[0]) / self.config.dt - xd[:, 1])
             if m.zmp is not None:
                 x[:, 2] += lp * (m.zmp - xd[:, 2])
-            return x
-        (cx, vx, px), (cy, vy, py) = xd.tolist()
-        mcx, mcy = float(m.com[0]), float(m.com[1])
-        mvx, mvy = float(m.com_vel[0]), float(m.com_vel[1])
-        if m.zmp is not None:
-            mpx, mpy = float(m.zmp[0]), float(m.zmp[1])
+            return tuple(map(tuple, x.tolist()))
+        (cx, vx, px), (cy, vy, py) = self._x_des
+        mcx, mcy, mvx, mvy, mpx, mpy = m.planar
+        if mpx is not None:
             px, py = px + lp * (mpx - px), py + lp * (mpy - py)
-        return np.array(((cx + lc * (mcx - cx), vx + lv * (mvx - vx), px),
-                         (cy + lc * (mcy - cy), vy + lv * (mvy - vy), py)))  # fmt: skip
+        return ((cx + lc * (mcx - cx), vx + lv * (mvx - vx), px),
+                (cy + lc * (mcy - cy), vy + lv * (mvy - vy), py))  # fmt: skip
 
     # ------------------------------------------------------------------ named quantities
     @property
@@ -1020,30 +1059,45 @@ class NaoBulletBackend:
     @property
     def foot_poses(self) -> dict:
         """Measured foot-centre poses ``{LEFT: (R, p), RIGHT: (R, p)}`` in world (m)."""
+        if self._foot_poses is None:
+            feet = {}
+            fx, fy, fz = self._foot_offset
+            for side, slot in self._foot_slot.items():
+                (px, py, pz), (x, y, z, w) = self._link_states[slot][4:6]
+                r00, r01, r02 = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - z * w), 2.0 * (x * z + y * w)
+                r10, r11, r12 = 2.0 * (x * y + z * w), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - x * w)
+                r20, r21, r22 = 2.0 * (x * z - y * w), 2.0 * (y * z + x * w), 1.0 - 2.0 * (x * x + y * y)
+                feet[side] = (
+                    np.array(((r00, r01, r02), (r10, r11, r12), (r20, r21, r22))),
+                    np.array((px + r00 * fx + r01 * fy + r02 * fz, py + r10 * fx + r11 * fy + r12 * fz,
+                              pz + r20 * fx + r21 * fy + r22 * fz)),
+                )  # fmt: skip
+            self._foot_poses = feet
         return self._foot_poses
 
     @property
     def torso_pose(self) -> tuple:
         """Measured torso frame ``(position (3,) m, quaternion xyzw)`` in world."""
+        if self._torso is None:
+            self._torso = (np.array(self._torso_raw[0]), np.array(self._torso_raw[1]))
         return self._torso
 
     @property
     def lipm_state(self) -> np.ndarray:
         """Estimated LIPM state (2, 3) ``[c, c_dot, p]`` per plane (x, y) in world."""
-        return self._x_hat.copy()
+        return np.array(self._x_hat)
 
     @property
     def lipm_state_support(self) -> np.ndarray:
         """Estimated LIPM state (2, 3) in the support-foot frame."""
-        x = self._x_hat.copy()
-        x[:, 0] -= self._support_pos[:2]
-        x[:, 2] -= self._support_pos[:2]
-        return x
+        (cx, vx, px), (cy, vy, py) = self._x_hat
+        sx, sy = self._support_pos[:2].tolist()
+        return np.array(((cx - sx, vx, px - sx), (cy - sy, vy, py - sy)))
 
     @property
     def desired_state(self) -> np.ndarray:
         """Desired LIPM state (2, 3) commanded in the last cycle, world."""
-        return self._x_des.copy()
+        return np.array(self._x_des)
 
     @property
     def commanded_swing_position(self) -> np.ndarray:

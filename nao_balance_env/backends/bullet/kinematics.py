@@ -139,6 +139,7 @@ class Kinematics:
             r, p = frames[name]
             msum += link.mass * (p + r @ np.asarray(link.com))
         self._upper_moment = tuple(float(v) for v in msum)  # kg m, torso frame
+        self._flat = {side: self._flat_constants(side) for side in ("left", "right")}
 
     # ------------------------------------------------------------------ geometry
     def _leg_geometry(self, side: str) -> LegGeometry:
@@ -164,6 +165,30 @@ class Kinematics:
             lower=np.array([jj.lower for jj in j]),
             upper=np.array([jj.upper for jj in j]),
             names=names,
+        )
+
+    def _flat_constants(self, side: str) -> tuple:
+        """Python-float constants of one leg for the scalar flat-foot paths (IK and CoM).
+
+        Products that do not depend on the joint angles are evaluated here with the same
+        operations as in the general formulas (:func:`_rxry` at zero angles), so the fast paths
+        give the same bits.
+        """
+        g = self.legs[side]
+        hx, hy, hz = (float(v) for v in g.hip)
+        fx, fy, fz = (float(v) for v in FOOT_OFFSET)
+        m = self._leg_masses_t[side]
+        c = self._leg_coms_t[side]
+        # link 0 (hip yaw-pitch at 0, no rotation): a constant mass moment about the torso origin
+        r0 = _rxry(1.0, 0.0, 1.0, 0.0, *c[0])
+        t0 = (m[0] * (hx + r0[0]), m[0] * (hy + r0[1]), m[0] * (hz + r0[2]))
+        # link 1 (hip roll only): the pitch part of Rx(q1) Ry(0) applied to its CoM
+        cx1, _, cz1 = c[1]
+        x11, z11 = cx1 * 1.0 + cz1 * 0.0, -cx1 * 0.0 + cz1 * 1.0
+        return (
+            (hx, hy, hz), (fx, fy, fz), float(g.thigh), float(g.tibia),
+            tuple(float(v) for v in g.lower), tuple(float(v) for v in g.upper),
+            m, c, t0, (x11, c[1][1], z11),
         )
 
     # ------------------------------------------------------------------ FK
@@ -229,11 +254,15 @@ class Kinematics:
         hot path): then HipYawPitch = 0, HipRoll = -AnkleRoll and
         HipPitch = -(KneePitch + AnklePitch). Out-of-reach targets and limits are clamped.
         """
-        g = self.legs[side]
-        l1, l2 = g.thigh, g.tibia
-        vx = g.hip[0] - (pos[0] - FOOT_OFFSET[0])
-        vy = g.hip[1] - (pos[1] - FOOT_OFFSET[1])
-        vz = g.hip[2] - (pos[2] - FOOT_OFFSET[2])
+        return self._leg_ik_flat(self._flat[side], float(pos[0]), float(pos[1]), float(pos[2]))
+
+    @staticmethod
+    def _leg_ik_flat(k: tuple, px: float, py: float, pz: float) -> tuple:
+        """:meth:`leg_ik_flat` on the leg constants ``k`` (:meth:`_flat_constants`), Python floats."""
+        (hx, hy, hz), (fx, fy, fz), l1, l2, lo, hi = k[:6]
+        vx = hx - (px - fx)
+        vy = hy - (py - fy)
+        vz = hz - (pz - fz)
         d2 = vx * vx + vy * vy + vz * vz
         dmax = l1 + l2
         if d2 > dmax * dmax:
@@ -243,43 +272,87 @@ class Kinematics:
         q5 = math.atan(vy / vz)
         b = vz / math.cos(q5)
         q4 = math.atan2(-l1 * math.sin(q3), l1 * math.cos(q3) + l2) - math.atan2(vx, b)
-        lo, hi = g.lower, g.upper
-        q = (0.0, -q5, -(q3 + q4), q3, q4, q5)
-        return tuple(min(max(v, lo[i]), hi[i]) for i, v in enumerate(q))
+        q1, q2 = -q5, -(q3 + q4)
+        # clamp to the limits as min(max(v, lo), hi), unrolled (scalar code for speed)
+        q0 = 0.0 if 0.0 >= lo[0] else lo[0]
+        q0 = hi[0] if hi[0] < q0 else q0
+        q1 = lo[1] if lo[1] > q1 else q1
+        q1 = hi[1] if hi[1] < q1 else q1
+        q2 = lo[2] if lo[2] > q2 else q2
+        q2 = hi[2] if hi[2] < q2 else q2
+        q3 = lo[3] if lo[3] > q3 else q3
+        q3 = hi[3] if hi[3] < q3 else q3
+        q4 = lo[4] if lo[4] > q4 else q4
+        q4 = hi[4] if hi[4] < q4 else q4
+        q5 = lo[5] if lo[5] > q5 else q5
+        q5 = hi[5] if hi[5] < q5 else q5
+        return (q0, q1, q2, q3, q4, q5)
 
     def com_from_legs_flat(self, q_left, q_right) -> tuple:
         """Whole-body CoM (3-tuple, m, torso frame) for HipYawPitch = 0 legs (scalar math)."""
         mx, my, mz = self._upper_moment
-        for side, q in (("left", q_left), ("right", q_right)):
-            g = self.legs[side]
-            m = self._leg_masses_t[side]
-            c = self._leg_coms_t[side]
-            ca, sa = math.cos(q[1]), math.sin(q[1])
-            hx, hy, hz = g.hip
-            pitches = (0.0, 0.0, q[2], q[2] + q[3], q[2] + q[3] + q[4], q[2] + q[3] + q[4])
-            (0.0, q[1], q[1], q[1], q[1], q[1] + q[5])
-            # link origins: 0-2 at the hip, knee, ankle
-            b2, b3 = pitches[2], pitches[3]
-            kx, ky, kz = _rxry(ca, sa, math.cos(b2), math.sin(b2), 0.0, 0.0, -g.thigh)
-            ax, ay, az = _rxry(ca, sa, math.cos(b3), math.sin(b3), 0.0, 0.0, -g.tibia)
-            origins = ((hx, hy, hz), (hx, hy, hz), (hx, hy, hz),
-                       (hx + kx, hy + ky, hz + kz), (hx + kx + ax, hy + ky + ay, hz + kz + az),
-                       (hx + kx + ax, hy + ky + ay, hz + kz + az))
-            for i in range(6):
-                cx, cy, cz = c[i]
-                if i == 5:
-                    # ankle roll link: Rx(q1) Ry(pitch) Rx(q5)
-                    c5, s5 = math.cos(q[5]), math.sin(q[5])
-                    cy, cz = c5 * cy - s5 * cz, s5 * cy + c5 * cz
-                ra = 0.0 if i == 0 else 1.0
-                rx, ry, rz = _rxry(ca if ra else 1.0, sa if ra else 0.0, math.cos(pitches[i]), math.sin(pitches[i]),
-                                   cx, cy, cz)
-                o = origins[i]
-                mx += m[i] * (o[0] + rx)
-                my += m[i] * (o[1] + ry)
-                mz += m[i] * (o[2] + rz)
+        mx, my, mz = self._leg_moment_flat(self._flat["left"], q_left, mx, my, mz)
+        mx, my, mz = self._leg_moment_flat(self._flat["right"], q_right, mx, my, mz)
         inv = 1.0 / self.total_mass
         return (mx * inv, my * inv, mz * inv)
+
+    @staticmethod
+    def _leg_moment_flat(k: tuple, q, mx: float, my: float, mz: float) -> tuple:
+        """Add one leg's mass moments ``m_i (origin_i + R_i c_i)`` (i = 0..5, in order) to ``m*``.
+
+        Link ``i`` is rotated by ``Rx(q1) Ry(pitch_i)`` (pitches 0, 0, q2, q2+q3, q2+q3+q4 twice;
+        the ankle-roll link's CoM first by ``Rx(q5)``); :func:`_rxry` written out per link and
+        the angle-free parts taken from :meth:`_flat_constants` (scalar code for speed).
+        """
+        (hx, hy, hz), _, l1, l2, _, _, m, c, t0, (x11, y11, z11) = k
+        _, q1, q2, q3, q4, q5 = q
+        ca, sa = math.cos(q1), math.sin(q1)
+        b3 = q2 + q3
+        b4 = b3 + q4
+        c2, s2 = math.cos(q2), math.sin(q2)
+        c3, s3 = math.cos(b3), math.sin(b3)
+        c4, s4 = math.cos(b4), math.sin(b4)
+        # link origins: hip (links 0-2), knee (3), ankle (4, 5)
+        x1, z1 = 0.0 * c2 + -l1 * s2, -0.0 * s2 + -l1 * c2
+        kx, ky, kz = hx + x1, hy + (0.0 * ca - z1 * sa), hz + (0.0 * sa + z1 * ca)
+        x1, z1 = 0.0 * c3 + -l2 * s3, -0.0 * s3 + -l2 * c3
+        ax, ay, az = kx + x1, ky + (0.0 * ca - z1 * sa), kz + (0.0 * sa + z1 * ca)
+        # link 0: constant
+        mx += t0[0]
+        my += t0[1]
+        mz += t0[2]
+        # link 1: Rx(q1)
+        mi = m[1]
+        mx += mi * (hx + x11)
+        my += mi * (hy + (y11 * ca - z11 * sa))
+        mz += mi * (hz + (y11 * sa + z11 * ca))
+        # link 2: Rx(q1) Ry(q2), at the hip
+        mi, (cx, cy, cz) = m[2], c[2]
+        x1, z1 = cx * c2 + cz * s2, -cx * s2 + cz * c2
+        mx += mi * (hx + x1)
+        my += mi * (hy + (cy * ca - z1 * sa))
+        mz += mi * (hz + (cy * sa + z1 * ca))
+        # link 3: Rx(q1) Ry(q2 + q3), at the knee
+        mi, (cx, cy, cz) = m[3], c[3]
+        x1, z1 = cx * c3 + cz * s3, -cx * s3 + cz * c3
+        mx += mi * (kx + x1)
+        my += mi * (ky + (cy * ca - z1 * sa))
+        mz += mi * (kz + (cy * sa + z1 * ca))
+        # link 4: Rx(q1) Ry(q2 + q3 + q4), at the ankle
+        mi, (cx, cy, cz) = m[4], c[4]
+        x1, z1 = cx * c4 + cz * s4, -cx * s4 + cz * c4
+        mx += mi * (ax + x1)
+        my += mi * (ay + (cy * ca - z1 * sa))
+        mz += mi * (az + (cy * sa + z1 * ca))
+        # link 5: Rx(q1) Ry(q2 + q3 + q4) Rx(q5), at the ankle
+        mi, (cx, cy, cz) = m[5], c[5]
+        c5, s5 = math.cos(q5), math.sin(q5)
+        cy, cz = c5 * cy - s5 * cz, s5 * cy + c5 * cz
+        x1, z1 = cx * c4 + cz * s4, -cx * s4 + cz * c4
+        mx += mi * (ax + x1)
+        my += mi * (ay + (cy * ca - z1 * sa))
+        mz += mi * (az + (cy * sa + z1 * ca))
+        return mx, my, mz
 
     def link_points_flat(self, q_left, q_right) -> list:
         """Mass points ``[(m, x, y, z), ...]`` (kg, m, torso frame) for HipYawPitch = 0 legs.

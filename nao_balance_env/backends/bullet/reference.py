@@ -12,6 +12,8 @@ on the pure LIPM only, to give the engine a consistent initial state at the star
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ...lipm import preview_control, preview_gains, step_state
@@ -31,6 +33,9 @@ class NominalWalk:
         first_support: support side of step 0 (``RIGHT`` = -1 or ``LEFT`` = 1).
         dt, com_height, gravity, n_preview: preview-control configuration (s, m, m/s^2, cycles).
         prelude: duration of the standing prelude on the pure LIPM (s).
+
+    The plan is fixed at construction: the previewed reference of each (step phase, support
+    side) is computed once and reused (change a walk's parameters by making a new one).
     """
 
     def __init__(self, step_length=0.03, foot_separation=0.10, step_cycles=25, first_support=RIGHT,
@@ -45,6 +50,7 @@ class NominalWalk:
         self.step_cycles = int(step_cycles)
         self.first_support = first_support
         self.gains = preview_gains(dt=dt, com_height=com_height, gravity=gravity, n_preview=n_preview)
+        self._p_ref_cache = {}
         self.first_foot = np.array([0.0, first_support * foot_separation / 2])
         self.start_swing = -self.first_foot
         self.initial_state = self._prelude(prelude)
@@ -59,9 +65,21 @@ class NominalWalk:
 
     def p_ref_support(self, k: int) -> np.ndarray:
         """(2, N_L) reference ZMP ``p_ref(k+1..k+N_L)`` in the support frame of cycle ``k`` (m)."""
-        n = self.gains.n_preview
+        return self._p_ref(k).copy()
+
+    def _p_ref(self, k: int) -> np.ndarray:
+        """Read-only :meth:`p_ref_support`, cached: it depends only on the step phase and side."""
         j = k % self.step_cycles
         side = self.support_side(k)
+        key = (j, side)
+        ref = self._p_ref_cache.get(key)
+        if ref is None:
+            ref = self._p_ref_cache[key] = self._make_p_ref(j, side)
+            ref.flags.writeable = False
+        return ref
+
+    def _make_p_ref(self, j: int, side: int) -> np.ndarray:
+        n = self.gains.n_preview
         i = np.arange(1, n + 1)
         # shared convention (:mod:`nao_balance_env.backends.lipm`, :func:`~nao_balance_env.gait.
         # future_reference`): with r = step_cycles - j remaining cycles, samples k+1 .. k+r
@@ -78,7 +96,7 @@ class NominalWalk:
 
     def action(self, k: int, x_support) -> np.ndarray:
         """Nominal action at cycle ``k`` for the estimated state ``x_support`` (2, 3), support frame."""
-        u = preview_control(self.gains, x_support, self.p_ref_support(k))
+        u = preview_control(self.gains, x_support, self._p_ref(k))
         land = self.landing(self.support_side(k))
         return np.array([u[0], u[1], land[0], land[1], self.remaining(k)])
 
@@ -115,12 +133,13 @@ def run_nominal_walk(backend, walk: NominalWalk, seconds: float, stop_on_fall: b
     fell_at = None
     for k in range(n):
         side = backend.support_side
-        pref = walk.p_ref_support(k)[:, 0] + backend.support_foot_position[:2]
+        pref = walk._p_ref(k)[:, 0] + backend.support_foot_position[:2]
         backend.step(walk.action(k, backend.lipm_state_support))
         rot, pos = backend.foot_poses[side]
         if step_start is None:
             step_start = pos[:2].copy()
-        step_tilt = max(step_tilt, float(np.degrees(np.arccos(np.clip(rot[2, 2], -1.0, 1.0)))))
+        # scalar math (the same bits as np.degrees(np.arccos(np.clip(...))))
+        step_tilt = max(step_tilt, math.degrees(math.acos(min(1.0, max(-1.0, float(rot[2, 2]))))))
         step_slide = max(step_slide, float(np.linalg.norm(pos[:2] - step_start)))
         if backend.support_side != side:  # touchdown: close this step's record
             tilts.append(step_tilt)
@@ -129,10 +148,11 @@ def run_nominal_walk(backend, walk: NominalWalk, seconds: float, stop_on_fall: b
         z = backend.true_zmp
         rows["t"].append((k + 1) * walk.dt)
         rows["com"].append(backend.true_com[:2])
-        rows["com_des"].append(backend.desired_state[:, 0])
+        x_des = backend.desired_state
+        rows["com_des"].append(x_des[:, 0])
         rows["zmp"].append(z if z is not None else (np.nan, np.nan))
         rows["zmp_ref"].append(pref)
-        rows["zmp_des"].append(backend.desired_state[:, 2])
+        rows["zmp_des"].append(x_des[:, 2])
         rows["support"].append(side)
         if backend.fallen:
             fell_at = (k + 1) * walk.dt
