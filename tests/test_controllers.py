@@ -227,3 +227,25 @@ def test_clamped_landing_is_exact_and_nondivergent():
     a2 = ctl.sums.h_p(np.array(12))
     j2 = ctl.alpha * sol["kappa"][:, 0] ** 2 * a2 + ctl.beta * (land - sit.landing_nominal) ** 2
     np.testing.assert_allclose(sol["J2"][:, 0], j2, rtol=1e-10)
+
+
+def test_centre_plan_is_nondivergent_and_matches_the_preview_law():
+    """Urata's / NK's landing from the tabulated centre plan satisfies (3.14), and the tabulated
+    law equals the preview law (3.8) on the explicit future reference, for any landing."""
+    rng = np.random.default_rng(44)
+    gains = CFG.gains()
+    ctl = controllers.UrataController(CFG)
+    sit = _situation(rng, n=40)
+    s = sit.remaining
+    landing, law_part, law_weight = ctl.centre_plan(sit, s)
+    centre = sit.polygon_centre
+    def ref(i, plane, m):
+        return future_reference(centre[i, plane], None, int(s[i]), m, sit.offsets[i, plane], 25, 200, 0.01)
+
+    for i in range(40):
+        for plane in (0, 1):
+            x = sit.x[i, plane]
+            assert abs(float(nondivergent_residual(gains, x, ref(i, plane, landing[i, plane])))) < 1e-9
+            other = landing[i, plane] + rng.normal(0, 0.02)  # e.g. a clipped landing
+            law = float(preview_control(gains, x, ref(i, plane, other)))
+            assert abs(law_part[i, plane] + law_weight[i, 0] * other - law) < 1e-9 * max(1.0, abs(law))
