@@ -26,6 +26,9 @@ from nao_balance_env.planning import ReferenceSums
 
 __all__ = ["Predictor", "Controller", "Situation", "config_and_names"]
 
+_LINEAR_FIELDS = ("x", "p_ref", "landing_nominal", "offsets", "landing", "polygon_lo", "landing_lo", "polygon_hi",
+                  "landing_hi")  # fmt: skip
+
 
 @runtime_checkable
 class Predictor(Protocol):
@@ -220,7 +223,9 @@ class Controller:
         """``(n, 2, 10 + n_following)`` variables of the planners' linear sums per plane
         (:attr:`Situation.linear`; assembled from the fields for a hand-built Situation)."""
         z = sit.linear
-        if z is not None and z.shape[-1] == 10 + self.index.n_following:
+        if z is not None and z.shape[-1] == 10 + self.index.n_following and all(
+            getattr(sit, f).base is z for f in _LINEAR_FIELDS
+        ):  # every field still a view of it (a field replaced after decode: rebuild)
             return z
         return np.concatenate(
             [sit.x, sit.p_ref[:, :, None], sit.landing_nominal[:, :, None], sit.offsets, sit.landing[:, :, None],

@@ -157,12 +157,7 @@ class ThesisController(Controller):
         self._grid_factors = np.ascontiguousarray(self._factors[self._grid].T)  # (7, S)
         # a margin below this is a violation: the landing limits get a float32 tolerance
         self._threshold = np.array([0.0, -_TOL, 0.0, -_TOL])[:, None]
-        # +inf for the grid candidates outside [remaining_lo, remaining_hi], per (lo, hi)
-        lo_hi = np.arange(config.step_cycles_max + 1)
-        self._outside = np.where(
-            (self._grid < lo_hi[:, None, None]) | (self._grid > lo_hi[None, :, None]), np.inf, 0.0
-        )  # (S + 1, S + 1, S)
-        for t in (self._tables, self._factors, self._grid_tables, self._grid_factors, self._outside):
+        for t in (self._tables, self._factors, self._grid_tables, self._grid_factors):
             t.setflags(write=False)
 
     # margins are >= 0 when satisfied: last ZMP - polygon lower bound, landing - its lower limit,
@@ -270,16 +265,18 @@ class ThesisController(Controller):
         bad = (q[:, :, 0:4] < self._threshold).reshape(n, 2, 2, 2, -1).any(axis=(1, 2))  # (n, 2, S)
         energy = j2.sum(axis=1)
         cost = energy + self.penalty * bad.sum(axis=1)
-        cost += self._outside[sit.remaining_lo, sit.remaining_hi]  # the step-duration limits
+        lo, hi = sit.remaining_lo[:, None], sit.remaining_hi[:, None]
+        if (lo > hi).any():
+            raise ValueError("remaining_lo exceeds remaining_hi: no step duration is allowed")
+        cost[(self._grid < lo) | (self._grid > hi)] = np.inf  # the step-duration limits
         best = cost.argmin(axis=1)
         rows = np.arange(n)
         chosen = q[rows, :, :, best]  # (n, 2, 7)
         s_best = self._grid[best]
-        landing = free_landing = chosen[:, :, 4]
-        u = chosen[:, :, 5]
-        if bad[rows, 1, best].any():  # every candidate breaks a step limit: clip the landing
-            landing = np.minimum(np.maximum(free_landing, sit.landing_lo), sit.landing_hi)
-            # the preview law (3.8) on the clipped plan (it is linear in m')
-            u = u + self._grid_factors[6, best][:, None] * (landing - free_landing)
+        free_landing = chosen[:, :, 4]
+        # where every candidate breaks a step limit the chosen landing is clipped (a no-op
+        # elsewhere), and the preview law (3.8), linear in m', is corrected to the clipped plan
+        landing = np.minimum(np.maximum(free_landing, sit.landing_lo), sit.landing_hi)
+        u = chosen[:, :, 5] + self._grid_factors[6, best][:, None] * (landing - free_landing)
         self._decision = (rows, best, cost, energy, bad, q, kappa, sit.polygon_lo, s_best, landing, free_landing)
         return self.assemble(u, landing, s_best)

@@ -244,6 +244,8 @@ class NaoBalanceEnv(BalanceEnv):
         ``"human"``, moves the GUI camera to the torso and paces the GUI at ``render_fps``."""
         import pybullet as p
 
+        if self.render_mode not in ("human", "rgb_array"):
+            return None
         be = self.backend
         if be is None:
             raise RuntimeError("call reset() before render()")
@@ -255,8 +257,6 @@ class NaoBalanceEnv(BalanceEnv):
             if self._last_frame is not None:
                 time.sleep(max(0.0, 1.0 / self.metadata["render_fps"] - (now - self._last_frame)))
             self._last_frame = time.perf_counter()
-            return None
-        if self.render_mode != "rgb_array":
             return None
         w, h = self.render_size
         target = list(be.torso_pose[0])

@@ -164,6 +164,11 @@ class BalanceConfig:
                     f"{name} = {getattr(self, name)!r} s is not a whole number of dt = "
                     f"{self.dt!r} s cycles"
                 )
+        if self.n_preview <= round(self.step_duration_max / self.dt):
+            raise ValueError(
+                f"n_preview = {self.n_preview!r} cycles must exceed the longest step, step_duration_max / dt = "
+                f"{round(self.step_duration_max / self.dt)} cycles: the preview must reach past the current step"
+            )
         if not self.step_duration_min <= self.step_duration <= self.step_duration_max:
             raise ValueError(
                 "need step_duration_min <= step_duration <= step_duration_max, got "

@@ -123,3 +123,10 @@ def test_primitive_shapes_only():
 def test_freezing_unknown_joint_is_an_error():
     with pytest.raises(ValueError, match="NoSuchJoint"):
         model.generate_urdf(frozen={"NoSuchJoint": 0.0})
+
+
+def test_partial_merge_of_the_upper_body_is_refused():
+    from nao_balance_env.backends.bullet.model import generate_urdf
+
+    with pytest.raises(ValueError, match="Head"):
+        generate_urdf(frozen={"HeadYaw": 0.0}, merge_frozen=True)  # HeadPitch would lose its parent

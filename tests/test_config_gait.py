@@ -74,6 +74,7 @@ def test_polygon():
         ({"com_height": float("nan")}, "com_height"),
         ({"initial_support": "middle"}, "middle"),
         ({"lateral_convention": "physical", "min_foot_separation": 0.2}, "inverted lateral limits"),
+        ({"n_preview": 40}, "must exceed the longest step"),
     ],
 )
 def test_inconsistent_configs_raise(kwargs, needle):

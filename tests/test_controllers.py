@@ -1,5 +1,7 @@
 """Planners (issue 3): closed form vs generic solver, weight limits, non-divergence, Sec. 4.4."""
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -249,3 +251,27 @@ def test_centre_plan_is_nondivergent_and_matches_the_preview_law():
             other = landing[i, plane] + rng.normal(0, 0.02)  # e.g. a clipped landing
             law = float(preview_control(gains, x, ref(i, plane, other)))
             assert abs(law_part[i, plane] + law_weight[i, 0] * other - law) < 1e-9 * max(1.0, abs(law))
+
+
+def test_thesis_landing_within_limits_and_batch_equals_singles_on_hand_built_situations():
+    rng = np.random.default_rng(8)
+    sit = _situation(rng, n=30, s=12)
+    sit.landing_lo[:] = sit.landing_nominal - 0.003  # tight limits: many choices get clipped
+    sit.landing_hi[:] = sit.landing_nominal + 0.003
+    ctl = controllers.ThesisController(CFG)
+    batch = ctl.act(sit)
+    assert np.all(batch[:, 2:4] >= sit.landing_lo) and np.all(batch[:, 2:4] <= sit.landing_hi)
+    fields = [f.name for f in dataclasses.fields(Situation) if f.name != "linear"]
+    for i in range(30):
+        one = Situation(**{f: getattr(sit, f)[i : i + 1] for f in fields})
+        assert ctl.act(one).tobytes() == batch[i : i + 1].tobytes()
+    # a field replaced after decode is not hidden by the decoded Situation.linear
+    sim = LipmBatch(CFG)
+    sim.reset([EpisodeSpec(state_errors=(StateError(3, com=(0.01, 0.0)),))])
+    decoded = ctl.decode(sim.observe().astype(float))
+    moved = dataclasses.replace(decoded, x=decoded.x + 0.002)
+    assert ctl.act(moved).tobytes() != ctl.act(decoded).tobytes()
+    assert ctl.act(moved).tobytes() == ctl.act(dataclasses.replace(moved, linear=None)).tobytes()
+    bad = dataclasses.replace(sit, remaining_lo=sit.remaining_hi + 1)
+    with pytest.raises(ValueError, match="remaining_lo"):
+        ctl.act(bad)

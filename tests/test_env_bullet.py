@@ -169,6 +169,12 @@ def test_rgb_array_frames_and_proprioception():
     frame = env.render()
     assert frame.shape == (48, 64, 3) and frame.dtype == np.uint8 and frame.std() > 1.0
     env.close()
+    with pytest.raises(RuntimeError, match="reset"):
+        env.unwrapped.render()  # closed: no simulation to render
+    plain = gym.make("NaoBalance-v0")
+    plain.reset(seed=0)
+    assert plain.render() is None  # render_mode=None renders nothing, as Gymnasium expects
+    plain.close()
 
 
 def test_make_close_cycles_release_clients():

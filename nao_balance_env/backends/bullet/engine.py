@@ -393,7 +393,10 @@ class NaoBulletBackend:
         self._A_rows = tuple(tuple(float(v) for v in row) for row in self._A)
         self._B_vec = tuple(float(v) for v in self._B)
         self._dyn_kernel = self._make_dyn_kernel()
-        self.client = p.connect(p.GUI if self.gui else p.DIRECT)
+        try:
+            self.client = p.connect(p.GUI if self.gui else p.DIRECT)
+        except p.error as exc:  # e.g. a second GUI in one process
+            raise RuntimeError(f"could not connect a PyBullet {'GUI' if self.gui else 'DIRECT'} client: {exc}") from exc
         if self.client < 0:
             raise RuntimeError(
                 "could not connect a PyBullet " + ("GUI client (only one GUI per process)" if self.gui else "DIRECT client")

@@ -407,6 +407,12 @@ def generate_urdf(model: NaoModel | None = None, frozen: dict | None = None, col
         lines.append(f'  <material name="{key}"><color rgba="{rgba}"/></material>')
     merged = _merged_upper_body(model, frozen) if merge_frozen else None
     merged_names = set(merged[0]) if merged else set()
+    orphans = [j.child for j in model.joints if j.parent in merged_names and j.child not in merged_names]
+    if orphans:
+        raise ValueError(
+            f"merge_frozen=True needs whole welded subtrees: links {orphans} hang from merged links by "
+            "joints that are not frozen; freeze those joints too or use merge_frozen=False"
+        )
     link_order = [model.root] + [j.child for j in model.joints if j.child not in merged_names]
     for name in link_order:
         link = model.links[name]
