@@ -35,8 +35,8 @@ They are tabulated once per controller, so a decision is one stacked matmul
 ``(2, width) @ (width, 7 S)`` per env over the grid ``s'_c = 1 .. step_cycles_max`` (``S``
 candidates, those outside the allowed range masked), plus ``J2 = alpha beta r^2 / D`` and an
 argmin: no Python loop over candidates or envs, and each env's numbers do not depend on the
-batch size. Measured (``python3 benchmarks/bench_lipm.py``): about 70 us per single-env
-decision and about 270 000 decisions/s for a batch of 1000.
+batch size. Measured (``python3 benchmarks/bench_lipm.py``): 45-75 us per single-env
+decision and 250 000-360 000 decisions/s for a batch of 1000 (the spread is the machine's load).
 
 Choices where the thesis is silent: ``m_nom`` is the step's *nominal* landing (not the last
 modified one); the current-step reference starts at the env's ``zmp_ref`` (the ZMP the last
