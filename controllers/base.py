@@ -24,10 +24,22 @@ from nao_balance_env.config import BalanceConfig
 from nao_balance_env.layout import ACTION_NAMES, ObsIndex, observation_names
 from nao_balance_env.planning import ReferenceSums
 
-__all__ = ["Predictor", "Controller", "Situation", "config_and_names"]
+__all__ = ["Predictor", "Controller", "Situation", "config_and_names", "linear_columns"]
 
 _LINEAR_FIELDS = ("x", "p_ref", "landing_nominal", "offsets", "landing", "polygon_lo", "landing_lo", "polygon_hi",
                   "landing_hi")  # fmt: skip
+"""The :class:`Situation` fields in :attr:`Situation.linear`, in its column order."""
+
+
+def linear_columns(n_following: int) -> dict:
+    """Column (int) or columns (slice) of each :data:`_LINEAR_FIELDS` entry in
+    :attr:`Situation.linear`: ``x`` 3 columns, ``offsets`` ``n_following``, the others one."""
+    cols, start = {}, 0
+    for name in _LINEAR_FIELDS:
+        width = 3 if name == "x" else n_following if name == "offsets" else 1
+        cols[name] = slice(start, start + width) if width != 1 or name in ("x", "offsets") else start
+        start += width
+    return cols
 
 
 @runtime_checkable
@@ -143,6 +155,7 @@ class Controller:
         )  # fmt: skip
         self._scalar_scale = np.array([1.0] + [1.0 / config.dt] * 5)  # side, then times in cycles
         self._scalar_min = np.array([-1, 0, 1, 1, 1, 0])  # remaining, remaining lo / hi >= 1 cycle
+        self.columns = linear_columns(config.n_following)
         self.last_info: dict[str, np.ndarray] = {}
 
     @classmethod
@@ -191,24 +204,15 @@ class Controller:
         planar = obs.take(self._planar_cols, axis=1)  # (n, 2, 10 + n_following), see __init__
         scalars = np.rint(obs.take(self._scalar_cols, axis=1) * self._scalar_scale).astype(np.int64)
         np.maximum(scalars, self._scalar_min, out=scalars)
-        nf = self.index.n_following
         return Situation(
-            x=planar[:, :, 0:3],
-            p_ref=planar[:, :, 3],
             side=scalars[:, 0],
             elapsed=scalars[:, 1],
             remaining=scalars[:, 2],
-            landing=planar[:, :, 5 + nf],
-            landing_nominal=planar[:, :, 4],
-            offsets=planar[:, :, 5 : 5 + nf],
-            landing_lo=planar[:, :, 7 + nf],
-            landing_hi=planar[:, :, 9 + nf],
             remaining_lo=scalars[:, 3],
             remaining_hi=scalars[:, 4],
-            polygon_lo=planar[:, :, 6 + nf],
-            polygon_hi=planar[:, :, 8 + nf],
             step_cycles=scalars[:, 5],
             linear=planar,
+            **{name: planar[:, :, col] for name, col in self.columns.items()},
         )
 
     def assemble(self, u: np.ndarray, landing: np.ndarray, remaining_cycles: np.ndarray) -> np.ndarray:
@@ -227,10 +231,28 @@ class Controller:
             getattr(sit, f).base is z for f in _LINEAR_FIELDS
         ):  # every field still a view of it (a field replaced after decode: rebuild)
             return z
-        return np.concatenate(
-            [sit.x, sit.p_ref[:, :, None], sit.landing_nominal[:, :, None], sit.offsets, sit.landing[:, :, None],
-             np.stack([sit.polygon_lo, sit.landing_lo, sit.polygon_hi, sit.landing_hi], axis=-1)], axis=-1,
-        )  # fmt: skip
+        parts = [getattr(sit, f) for f in _LINEAR_FIELDS]
+        return np.concatenate([p if p.ndim == 3 else p[:, :, None] for p in parts], axis=-1)
+
+    def plan_rows(self, state_row, table: np.ndarray, reference: dict, landing: str | None = None) -> np.ndarray:
+        """``(N+1, width)`` coefficients on :meth:`linear`, per remaining cycles ``s`` (row 0
+        unused), of ``state_row . x + sum_i w(i) p_ref'(k+i)`` for the plan that holds the
+        current-step reference at ``sum_f weight_f * z_f`` (``reference``: field -> weight) for
+        ``s`` cycles, then lands at the field ``landing`` (None: at 0) and follows the nominal
+        offsets; ``table`` is the prefix sum of ``w`` (``sums.P`` for (3.14), ``sums.Q`` for the
+        preview law (3.8), see :mod:`nao_balance_env.planning`)."""
+        rs = self.sums
+        cols = self.columns
+        s_all = np.arange(rs.n + 1)
+        s_all[0] = 1
+        rows = np.zeros((rs.n + 1, 10 + self.index.n_following))
+        rows[:, cols["x"]] = state_row
+        for name, weight in reference.items():
+            rows[:, cols[name]] = weight * table[s_all]
+        if landing is not None:
+            rows[:, cols[landing]] = table[rs.n] - table[s_all]
+        rows[:, cols["offsets"]] = rs.tail_table(table, self.index.n_following)
+        return rows
 
     def _centre_tables(self) -> tuple[np.ndarray, np.ndarray]:
         """Per ``s``: coefficients on :meth:`linear` of the (3.14) landing and of the preview law's
@@ -239,25 +261,17 @@ class Controller:
         cached = getattr(self, "_centre_cache", None)
         if cached is None:
             rs = self.sums
-            nf = self.index.n_following
             s_all = np.arange(rs.n + 1)
             s_all[0] = 1  # row 0 is never used (remaining >= 1)
-            poly = [6 + nf, 8 + nf]  # polygon lo / hi columns: the centre is their mean
+            centre = {"polygon_lo": 0.5, "polygon_hi": 0.5}  # the polygon centre, the mean of its bounds
             # c_bar(s) = C(A - B G_x) x + centre P[s] + sum_n F_n tail_n(s); landing = -c_bar / b
-            cbar = np.zeros((rs.n + 1, 10 + nf))
-            cbar[:, 0:3] = self.gains.closed_loop_row
-            cbar[:, poly] = 0.5 * rs.P[s_all][:, None]
-            cbar[:, 5 : 5 + nf] = rs.tail_table(rs.P, nf)
-            law = rs.law_table(nf)[s_all]  # [-G_x (3), Q[s], -h_q(s), Q[N] - Q[s], tails of Q]
-            direct = np.zeros_like(cbar)
-            direct[:, 0:3] = law[:, 0:3]
-            direct[:, poly] = 0.5 * law[:, 3:4]
-            direct[:, 5 : 5 + nf] = law[:, 6:]
+            cbar = self.plan_rows(self.gains.closed_loop_row, rs.P, centre)
+            direct = self.plan_rows(-self.gains.G_x, rs.Q, centre)  # the law but for its landing term
             b = rs.P[rs.n] - rs.P[s_all]
             # b = 0 only for s = N_L (no sample left for the landing): NaN there, never used
             landing = np.divide(-cbar, b[:, None], out=np.full_like(cbar, np.nan), where=b[:, None] != 0)
             tables = np.stack([landing, direct], axis=-1)  # (N+1, width, 2)
-            cached = (tables, law[:, 5].copy())
+            cached = (tables, rs.Q[rs.n] - rs.Q[s_all])  # the law's weight of the landing
             for t in cached:
                 t.setflags(write=False)
             self._centre_cache = cached

@@ -64,10 +64,6 @@ THESIS_BETA = 1000.0
 
 _TOL = 1e-12  # m: landing-limit tolerance for float32 observations
 
-# column of each decoded-observation entry in z = Situation.linear (per plane): the LIPM state
-# [c, c_dot, p], p_ref, m_nom, the n_following offsets, then (shifted by n_following) the planned
-# landing and the bounds, as Controller.decode lays them out
-_Z = {"p_ref": 3, "m_nom": 4, "landing": 5, "polygon_lo": 6, "landing_lo": 7, "polygon_hi": 8, "landing_hi": 9}
 
 
 class ThesisController(Controller):
@@ -105,7 +101,7 @@ class ThesisController(Controller):
         #   r(s) = C(A - B G_x) x + p_ref P[s] + m_nom (P[N] - P[s]) + sum_n F_n tail_n(s)
         # and D = beta |a|^2 + alpha b^2:  kappa = r beta / D,  m' = m_nom - r alpha b / D,
         # J2 = r^2 alpha beta / D,  last = p_ref - r beta (dt sum_j a_j) / D. All of these but J2
-        # are linear in the decoded observation row z (Situation.linear; _Z below), and so is
+        # are linear in the decoded observation row z (Situation.linear, columns: base.linear_columns), and so is
         # the preview law (3.8) on the plan (ReferenceSums.law_table: terms in x, p_ref, m' and
         # the offsets, plus kappa and m'), and so are the margins of (4.23) and of the step
         # limits. Every per-candidate quantity but J2 is z . table[s]: one stacked matmul
@@ -118,27 +114,21 @@ class ThesisController(Controller):
         b = rs.P[rs.n] - rs.P[s_all]
         a2 = rs.h_p(s_all)
         den = self.beta * a2 + self.alpha * b**2
-        lin = np.zeros((rs.n + 1, width))
-        lin[:, 0:3] = self.gains.closed_loop_row
-        lin[:, _Z["p_ref"]] = rs.P[s_all]
-        lin[:, _Z["m_nom"]] = b
-        lin[:, 5 : 5 + nf] = rs.tail_table(rs.P, nf)
+        lin = self.plan_rows(self.gains.closed_loop_row, rs.P, {"p_ref": 1.0}, landing="landing_nominal")
         k_kappa = self.beta / den
         k_land = self.alpha * b / den
         k_last = self.beta * rs.sum_a(s_all) / den
         law = rs.law_table(nf)[s_all]  # [-G_x (3), Q[s], -h_q(s), Q[N] - Q[s], tails of Q]
-        direct = np.zeros_like(lin)  # the law's terms in x, p_ref, m' (at m_nom) and F
-        direct[:, 0:4] = law[:, 0:4]
-        direct[:, _Z["m_nom"]] = law[:, 5]
-        direct[:, 5 : 5 + nf] = law[:, 6:]
+        # the law's terms in x, p_ref, m' (at m_nom) and F; its kappa and landing changes below
+        direct = self.plan_rows(-self.gains.G_x, rs.Q, {"p_ref": 1.0}, landing="landing_nominal")
 
         def e(name):
             v = np.zeros(width)
-            v[_Z[name] + (nf if _Z[name] > 4 else 0)] = 1.0
+            v[self.columns[name]] = 1.0
             return v
 
         last = e("p_ref") - lin * k_last[:, None]
-        landing = e("m_nom") - lin * k_land[:, None]
+        landing = e("landing_nominal") - lin * k_land[:, None]
         tables = np.stack(
             [last - e("polygon_lo"), landing - e("landing_lo"), e("polygon_hi") - last, e("landing_hi") - landing,
              landing, direct + lin * (law[:, 4] * k_kappa - law[:, 5] * k_land)[:, None], lin],

@@ -46,7 +46,7 @@ from .backends.bullet.engine import BulletConfig, NaoBulletBackend
 from .backends.lipm import periodic_initial_state
 from .config import LEFT, BalanceConfig
 from .envs import BalanceEnv
-from .gait import nominal_landing
+from .gait import nominal_landing, polygon_margin
 from .gait_state import GaitTracker
 
 __all__ = ["NaoBalanceEnv", "PROPRIOCEPTION_NAMES"]
@@ -206,12 +206,7 @@ class NaoBalanceEnv(BalanceEnv):
         landed = be.support_foot_position[None, :2] if td else None
         gait.advance(act, be.desired_state[None, :, 2], landed_world=landed)
         cop = be.zmp
-        if cop is None:
-            margin = float("nan")
-        else:  # polygon_margin of one point, in plain floats
-            zx, zy = float(cop[0] - foot[0]), float(cop[1] - foot[1])
-            (x0, x1), (y0, y1) = c.polygon_x, c.polygon_y
-            margin = min(zx - x0, x1 - zx, zy - y0, y1 - zy)
+        margin = float(polygon_margin(cop - foot, c.polygon_x, c.polygon_y)) if cop is not None else float("nan")
         terminated = bool(be.fallen)
         planned = (elapsed + int(act.remaining[0])) * c.dt
         reward, terms = self._reward(terminated, 0.0 if math.isnan(margin) else margin, act.u[0], act.landing[0],
@@ -221,14 +216,8 @@ class NaoBalanceEnv(BalanceEnv):
             "zmp": None if cop is None else (cop - foot),
             "zmp_margin": margin,
             "reward_terms": terms,
-            "zmp_rate_applied": act.u[0].copy(),
-            "landing_applied": act.landing[0].copy(),
-            "step_remaining_applied": float(act.remaining[0] * c.dt),
-            "action_clipped": {
-                "zmp_rate": bool(act.u_clipped[0]),
-                "landing": bool(act.landing_clipped[0]),
-                "step_remaining": bool(act.remaining_clipped[0]),
-            },
+            **self._applied_info(act.u, act.landing, act.remaining,
+                                 (act.u_clipped, act.landing_clipped, act.remaining_clipped)),  # fmt: skip
             "touchdown": td,
             "push_started": pushed,
             "balls_released": balls,

@@ -206,6 +206,17 @@ class BalanceEnv(gym.Env):
             raise ValueError(f"action must have shape ({len(ACTION_NAMES)},) {ACTION_NAMES}, got {a.shape}")
         return validate_actions(a[None, :], 1)
 
+    def _applied_info(self, u, landing, remaining_cycles, clipped) -> dict:
+        """``info`` entries of the action as applied (episode 0 of the backend's arrays): ZMP rate
+        (m/s), landing (m), remaining time (s) and which of the three were clipped."""
+        return {
+            "zmp_rate_applied": u[0].copy(),
+            "landing_applied": landing[0].copy(),
+            "step_remaining_applied": float(remaining_cycles[0] * self.config.dt),
+            "action_clipped": {key: bool(flag[0]) for key, flag in zip(("zmp_rate", "landing", "step_remaining"),
+                                                                         clipped, strict=True)},  # fmt: skip
+        }
+
     def _reward(self, terminated: bool, margin: float, u, landing, nominal, planned_duration: float):
         """Reward and its terms (see module docstring)."""
         c = self.config
@@ -285,14 +296,8 @@ class NaoBalanceLIPMEnv(BalanceEnv):
             "zmp": res.zmp[0].copy(),
             "zmp_margin": float(res.margin[0]),
             "reward_terms": terms,
-            "zmp_rate_applied": res.u[0].copy(),
-            "landing_applied": res.landing[0].copy(),
-            "step_remaining_applied": float(res.remaining_cycles[0] * c.dt),
-            "action_clipped": {
-                "zmp_rate": bool(res.u_clipped[0]),
-                "landing": bool(res.landing_clipped[0]),
-                "step_remaining": bool(res.remaining_clipped[0]),
-            },
+            **self._applied_info(res.u, res.landing, res.remaining_cycles,
+                                 (res.u_clipped, res.landing_clipped, res.remaining_clipped)),  # fmt: skip
             "touchdown": bool(res.touchdown[0]),
             "push_force": res.push_force[0].copy(),
             "state_error": res.state_error[0].copy(),

@@ -73,9 +73,8 @@ class GaitTracker:
         self._nominal = {s: nominal_landing(c, s) for s in (LEFT, -LEFT)}
         self._following = {s: following_offsets(c, s) for s in (LEFT, -LEFT)}
         self._limits = {s: np.array(landing_limits(c, s)) for s in (LEFT, -LEFT)}  # (plane, lo/hi)
-        # row 0: left support, row 1: right support
-        self._limits_rows = np.stack([self._limits[LEFT], self._limits[-LEFT]])
         # bounds of the first four action entries [u_x, u_y, landing_x, landing_y] per side row
+        # (row 0: left support, row 1: right support)
         rate = c.zmp_rate_limit
         self._action_lo = np.array([[-rate, -rate, *self._limits[s][:, 0]] for s in (LEFT, -LEFT)])
         self._action_hi = np.array([[rate, rate, *self._limits[s][:, 1]] for s in (LEFT, -LEFT)])
@@ -122,10 +121,6 @@ class GaitTracker:
     def nominal_landing_for(self, side: int) -> np.ndarray:
         """(2,) nominal landing (m, support frame) of a step supported by ``side``."""
         return self._nominal[int(side)].copy()
-
-    def landing_bounds(self) -> np.ndarray:
-        """(n, 2 planes, 2) landing limits ``[lo, hi]`` of the current step (m)."""
-        return self._limits_rows[(self.side != LEFT).astype(np.intp)]
 
     def remaining_bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Allowed remaining cycles ``(lo, hi)`` of the current step, per episode."""
