@@ -4,7 +4,8 @@ Prints (1) the real-time factor of the walking engine on one core, (2) the ratio
 the raw ``stepSimulation`` cost of the same substeps (with and without the caller's per-cycle
 work: the nominal plan and the logging of ``run_nominal_walk``), and (3) whether push outcomes
 with the default config agree with 1 kHz references: 10 substeps with the default solver, and
-the former reference (PGS solver, 10 substeps, 50 iterations).
+the former reference (PGS solver, 10 substeps, 50 iterations), on a grid of 16 pushes and as
+the smallest falling impulse per direction.
 
     PYTHONPATH=. python3 benchmarks/bench_bullet_engine.py [--seconds 20] [--no-push]
 
@@ -113,6 +114,23 @@ def push_outcome(config: BulletConfig, direction, impulse: float, at: float = 2.
     return fell, np.array(trace)
 
 
+def fall_threshold(config: BulletConfig, direction, lo: float = 0.25, hi: float = 4.0, tol: float = 0.05) -> float:
+    """Smallest torso-push impulse (N s, to ``tol``) in ``[lo, hi]`` after which the robot falls.
+
+    Bisection on :func:`push_outcome` (walking 30 mm/step, push of 0.1 s at 2.36 s); assumes a
+    single threshold (no survival above a falling impulse); ``hi`` if even ``hi`` is survived.
+    """
+    if push_outcome(config, direction, hi)[0] is None:
+        return hi
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if push_outcome(config, direction, mid)[0] is None:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=20.0, help="simulated seconds per cost run")
@@ -159,6 +177,12 @@ def main():
             print(f"  {label} {impulse:.1f} N s: fell default={f1}; " + "; ".join(parts))
     for name, _ in refs:
         print(f"push outcomes (fall / no fall) agree with the 1 kHz {name} in {agree[name]} of {total} cases")
+    print("smallest impulse that makes the robot fall (N s, bisection to 0.05 N s):")
+    configs = (("default", default), *refs)
+    for direction, label in (((1, 0, 0), "+x"), ((-1, 0, 0), "-x"), ((0, 1, 0), "+y"), ((0, -1, 0), "-y")):
+        th = {name: fall_threshold(cfg, direction) for name, cfg in configs}
+        print(f"  {label}: " + ", ".join(f"{name} {v:.2f}" for name, v in th.items())
+              + "; default vs reference " + f"{(th['default'] - th['reference']) / th['reference'] * 100:+.0f} %")
 
 
 if __name__ == "__main__":

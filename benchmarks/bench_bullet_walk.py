@@ -4,7 +4,8 @@ Prints fall time, ZMP (CoP) vs reference RMS and CoM desired-vs-measured RMS per
 support-sole tilt and slide per step, for the default engine config (or ``--reference`` for
 the 1 kHz physics).
 
-    PYTHONPATH=. python3 benchmarks/bench_bullet_walk.py [--seconds 60] [--reference] [--solver pgs] [--dynamics-filter]
+    PYTHONPATH=. python3 benchmarks/bench_bullet_walk.py [--seconds 60] [--reference] [--solver pgs]
+        [--transfer-zmp ramp] [--swing-compensation 0]
 """
 
 from __future__ import annotations
@@ -21,15 +22,20 @@ def main():
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--reference", action="store_true", help="1 kHz physics (10 substeps, 50 iterations)")
     ap.add_argument("--solver", choices=("dantzig", "pgs"), default=None, help="override BulletConfig.solver")
-    ap.add_argument("--dynamics-filter", action="store_true", help="enable BulletConfig.dynamics_filter")
+    ap.add_argument("--transfer-zmp", choices=("hold", "ramp"), default=None, help="override BulletConfig.transfer_zmp")
+    ap.add_argument("--swing-compensation", type=float, default=None, help="override BulletConfig.swing_compensation")
     args = ap.parse_args()
-    extra = {"dynamics_filter": True} if args.dynamics_filter else {}
+    extra = {}
+    if args.transfer_zmp:
+        extra["transfer_zmp"] = args.transfer_zmp
+    if args.swing_compensation is not None:
+        extra["swing_compensation"] = args.swing_compensation
     if args.solver:
         extra["solver"] = args.solver
     cfg = BulletConfig(substeps=10, solver_iterations=50, **extra) if args.reference else BulletConfig(**extra)
     print(f"config: substeps={cfg.substeps}, solver={cfg.solver}, solver_iterations={cfg.solver_iterations}, "
           f"joint_time_constant={cfg.joint_time_constant} s, com_height={cfg.com_height} m, "
-          f"dynamics_filter={cfg.dynamics_filter}")
+          f"transfer_zmp={cfg.transfer_zmp}, swing_compensation={cfg.swing_compensation}")
     for label, step in (("forward 30 mm/step", 0.03), ("in place", 0.0)):
         b = NaoBulletBackend(cfg)
         t0 = time.perf_counter()

@@ -20,9 +20,89 @@ def test_walk_5s_forward_does_not_fall(backend):
     s = tracking_summary(log)
     assert s["fell_at"] is None
     assert log["com"][-1, 0] > 0.45  # 20 steps of 30 mm, minus the start
+    assert np.all(s["zmp_rms"] < 0.010)  # the measured CoP follows the reference ZMP (issue goal)
     assert np.all(s["com_rms"] < 0.005)
     assert s["max_sole_tilt_deg"] < 2.0
     assert s["max_sole_slide"] < 0.002
+
+
+def test_stepping_in_place_tracks_the_reference_zmp(backend):
+    s = tracking_summary(run_nominal_walk(backend, NominalWalk(step_length=0.0), 5.0))
+    assert s["fell_at"] is None
+    assert np.all(s["zmp_rms"] < 0.010)
+    assert np.all(s["com_rms"] < 0.005)
+
+
+def _transfer_cycles(cfg, steps=8):
+    """Per support switch: the desired LIPM state of the transfer cycle, the one the estimate and
+    the action predicted under each ZMP model, and the CoP and new foot at the end of the cycle."""
+    from nao_balance_env.lipm import discretise
+
+    walk = NominalWalk(step_length=0.0)
+    b = NaoBulletBackend(cfg)
+    b.reset(walk.first_support, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+    a_mat, b_vec, _ = discretise(cfg.dt, cfg.com_height, cfg.gravity)
+    out = []
+    try:
+        for k in range(25 * steps):
+            switched = k > 0 and k % 25 == 0
+            x_hat = b.lipm_state.copy()
+            act = walk.action(k, b.lipm_state_support)
+            b.step(act)
+            if switched:
+                held = x_hat.copy()
+                held[:, 2] += act[:2] * cfg.dt
+                out.append((b.desired_state, held @ a_mat.T, x_hat @ a_mat.T + np.outer(act[:2], b_vec),
+                            b.true_zmp.copy(), b.support_foot_position[:2].copy()))
+    finally:
+        b.close()
+    return out
+
+
+def test_transfer_cycle_holds_the_zmp_on_the_new_foot():
+    """With no double support the CoP cannot sweep the gap between the feet: in the first cycle of a
+    step the engine holds the ZMP at its new value, and the measured CoP is then on the new foot."""
+    held_runs = _transfer_cycles(BulletConfig())
+    ramp_runs = _transfer_cycles(BulletConfig(transfer_zmp="ramp"))
+    for des, held, ramp, cop, foot in held_runs:
+        np.testing.assert_allclose(des, held, rtol=0, atol=1e-12)
+        assert np.abs(des - ramp).max() > 1e-4  # the two models differ
+        assert abs(cop[1] - foot[1]) < 0.015  # within 15 mm of the new sole's centre line
+    for des, _, ramp, _cop, _foot in ramp_runs:
+        np.testing.assert_allclose(des, ramp, rtol=0, atol=1e-12)
+    # the ramp leaves the CoP near the inner edge of the new sole (44.5 mm from its centre)
+    assert np.mean([abs(cop[1] - foot[1]) for *_, cop, foot in ramp_runs]) > 0.03
+
+
+def test_swing_compensation_cancels_the_swing_legs_zmp_error():
+    """Forward walking: the swing leg's acceleration moves the CoP; the compensation removes most of it."""
+    rms = {}
+    for beta in (0.0, 0.1):
+        b = NaoBulletBackend(BulletConfig(swing_compensation=beta))
+        try:
+            rms[beta] = tracking_summary(run_nominal_walk(b, NominalWalk(step_length=0.03), 3.0))["zmp_rms"]
+        finally:
+            b.close()
+    assert rms[0.0][0] > 0.012
+    assert rms[0.1][0] < 0.6 * rms[0.0][0]
+
+
+def test_estimate_discounts_the_engines_own_compensation():
+    """The estimator compares the measured CoM minus the commanded swing compensation with the LIPM."""
+    walk = NominalWalk(step_length=0.03)
+    b = NaoBulletBackend(BulletConfig(state_feedback=(1.0, 1.0, 0.0)))
+    try:
+        b.reset(walk.first_support, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+        seen = 0.0
+        for k in range(60):
+            b.step(walk.action(k, b.lipm_state_support))
+            dx, dy, dvx, dvy = b.swing_compensation
+            seen = max(seen, abs(dx))
+            np.testing.assert_allclose(b.lipm_state[:, 0], b.true_com[:2] - (dx, dy), rtol=0, atol=1e-12)
+            np.testing.assert_allclose(b.lipm_state[:, 1], b.true_com_vel[:2] - (dvx, dvy), rtol=0, atol=1e-12)
+        assert seen > 1e-4  # the compensation is active in forward walking
+    finally:
+        b.close()
 
 
 def _noisy_run(b, seed, cycles=60):
@@ -103,6 +183,14 @@ def test_bad_inputs(backend):
         BulletConfig(substeps=0)
     with pytest.raises(ValueError, match="state_feedback"):
         BulletConfig(state_feedback=(2.0, 0.0, 0.0))
+    with pytest.raises(ValueError, match="transfer_zmp.*'jump'"):
+        BulletConfig(transfer_zmp="jump")
+    with pytest.raises(ValueError, match="swing_compensation must be .* -0.1"):
+        BulletConfig(swing_compensation=-0.1)
+    with pytest.raises(ValueError, match="command_blend_rate"):
+        BulletConfig(command_blend_rate=0.0)
+    with pytest.raises(ValueError, match="support_blend_cycles"):
+        BulletConfig(support_blend_cycles=0)
     with pytest.raises(ValueError, match="force"):
         backend.push([1.0, 0.0], 0.1)
 
@@ -116,6 +204,27 @@ def test_fall_detected_after_a_hard_push(backend):
         if backend.fallen:
             break
     assert backend.fallen
+
+
+def test_scalar_swing_substeps_lie_on_the_cycles_polynomials():
+    """The engine's swing samples at the substep ends are the same quintics evaluated earlier."""
+    from nao_balance_env.backends.bullet.engine import _ScalarSwing
+    from nao_balance_env.backends.bullet.swing import quintic_step
+
+    dt, subs = 0.01, (0.01 / 3, 0.02 / 3)
+    s = _ScalarSwing([0.0, -0.05, 0.0], 0.015)
+    ref = SwingTrajectory([0.0, -0.05, 0.0], 0.015)
+    for k in range(25):
+        target, rem = ((0.06, -0.05), (25 - k) * dt) if k < 10 else ((0.09, -0.07), (30 - k) * dt)
+        x0, v0, a0 = np.array(s._p), np.array(s._v), np.array(s._a)
+        t_apex = 0.5 * (s.elapsed + rem) - s.elapsed  # the height's goal, as in advance()
+        goal, t_goal = (0.015, t_apex) if (not s._descending and t_apex > 0.5 * dt) else (0.0, rem)
+        end = s.advance(target, rem, dt, subs)
+        np.testing.assert_array_equal(end, ref.advance(target, rem, dt))  # same end state, bit for bit
+        for ts, sample in zip(subs, s.sub, strict=True):
+            xy = quintic_step(x0[:2], v0[:2], a0[:2], target, rem, ts)[0]
+            z = quintic_step(x0[2], v0[2], a0[2], goal, t_goal, ts)[0]
+            np.testing.assert_allclose(sample, [*xy, z], rtol=0, atol=1e-12)
 
 
 def test_swing_replans_smoothly():

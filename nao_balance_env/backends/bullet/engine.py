@@ -16,18 +16,27 @@ Per cycle the engine
 
 1. forms the estimated LIPM state ``x_hat = x_d + L (x_meas - x_d)`` per plane (``L`` is
    :attr:`BulletConfig.state_feedback`, default 0.1 on CoM and CoM velocity, 0 on the CoP;
-   measured CoM, CoM velocity and CoP), so pushes reach the planner's observation,
+   measured CoM, CoM velocity and CoP; the engine's own swing compensation is subtracted from
+   the measured CoM first), so pushes reach the planner's observation,
 2. advances the desired state ``x_d(k+1) = A x_hat(k) + B u`` (exact LIPM discretisation of
-   :mod:`nao_balance_env.lipm`),
+   :mod:`nao_balance_env.lipm`). In the first cycle after a support switch (the "transfer
+   cycle") the ZMP is instead held at its end value ``p + u dt`` for the whole cycle
+   (``transfer_zmp="hold"``): with no double support the centre of pressure cannot sweep
+   the gap between the feet as the ZMP-rate ramp would, it jumps to the new foot,
 3. re-plans the swing foot (:class:`~.swing.SwingTrajectory`) to the landing point,
-4. finds the torso position whose full-body CoM (FK of the model, legs from IK) equals the
-   desired CoM at the constant height ``com_height`` (fixed-point iteration warm-started
-   from the previous cycle), torso upright, feet flat,
-5. solves the analytic leg IK, limits the joint speed to the Nao's velocity limits, and
+4. commands the CoM at the end of every physics substep: the LIPM solution from the estimate
+   (the same one that ends at ``x_d(k+1)``), plus a critically damped blend that takes the
+   commanded CoM smoothly from where it was to the estimate (``command_blend_rate``), plus the
+   swing compensation (``swing_compensation``: the multibody ZMP error of the swinging leg,
+   cancelled by moving the CoM with the high-passed foot motion),
+5. finds, for each substep, the torso position whose full-body CoM (FK of the model, legs from
+   IK) equals that CoM at the constant height ``com_height`` (fixed-point iteration
+   warm-started from the previous cycle at the cycle's end, the CoM offset interpolated
+   within the cycle), torso upright, feet flat, solves the analytic leg IK and limits the
+   joint speed to the Nao's velocity limits, and
 6. runs ``substeps`` physics steps with position-controlled joints (effort limits as maximum
-   motor forces) along a cubic Hermite path of the joint targets over the cycle (each substep's
-   servo gets the path's position at the substep start and its mean velocity over the
-   substep), then senses.
+   motor forces): substep ``i``'s servo gets the joint angles of the start of the substep and
+   the mean velocity to its end, then senses.
 
 Physics: Bullet's multibody with the MLCP (Dantzig) constraint solver at 3.33 ms, see
 :class:`BulletConfig` for the measurements behind these defaults. The ground is a static box
@@ -51,8 +60,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as p
+import scipy.linalg
 
-from ...lipm import preview_gains
+from ...lipm import discretise, preview_gains
 from .kinematics import FOOT_OFFSET, Kinematics
 from .model import (
     HELD_UPPER_BODY_ANGLES,
@@ -105,14 +115,17 @@ def _quiet_c_stdout(active: bool = True):
         os.close(devnull)
 
 
-def _quintic(x0: float, v0: float, a0: float, xf: float, t_final: float, t: float, den: tuple, tp: tuple):
+def _quintic(x0: float, v0: float, a0: float, xf: float, t_final: float, t: float, den: tuple, tp: tuple, subs=()):
     """Scalar :func:`~.swing.quintic_step` (same formulas and operation order, Python floats).
 
     ``den = (2 T^3, 2 T^4, 2 T^5)`` for ``T = t_final`` and ``tp = (t^3, t^4, t^5)`` are passed
-    in, computed once for the axes that share them.
+    in, computed once for the axes that share them. Returns ``(x, v, a)`` at ``t`` and the
+    positions on the same polynomial at the earlier times ``subs`` (``(t_s, t_s^2, t_s^3,
+    t_s^4, t_s^5)`` tuples).
     """
     if t >= t_final - 1e-12:
-        return xf, 0.0, 0.0
+        return xf, 0.0, 0.0, [xf if ts[0] >= t_final - 1e-12 else _quintic(x0, v0, a0, xf, t_final, ts[0], den, ts[2:])[0]
+                              for ts in subs]  # fmt: skip
     T = t_final
     h = xf - x0
     c3 = (20 * h - 12 * v0 * T - 3 * a0 * T * T) / den[0]
@@ -122,7 +135,8 @@ def _quintic(x0: float, v0: float, a0: float, xf: float, t_final: float, t: floa
     x = x0 + v0 * t + 0.5 * a0 * t * t + c3 * t3 + c4 * t4 + c5 * t5
     v = v0 + a0 * t + 3 * c3 * t * t + 4 * c4 * t3 + 5 * c5 * t4
     a = a0 + 6 * c3 * t + 12 * c4 * t * t + 20 * c5 * t3
-    return x, v, a
+    ha0 = 0.5 * a0
+    return x, v, a, [x0 + v0 * s1 + ha0 * s2 + c3 * s3 + c4 * s4 + c5 * s5 for s1, s2, s3, s4, s5 in subs]
 
 
 class _ScalarSwing(SwingTrajectory):
@@ -134,7 +148,7 @@ class _ScalarSwing(SwingTrajectory):
     """
 
     def __init__(self, start, swing_height: float):
-        self._tp = (None, ())
+        self._tp = (None, (), None, ())
         super().__init__(start, swing_height)
         self._p = tuple(self.pos.tolist())
 
@@ -154,26 +168,33 @@ class _ScalarSwing(SwingTrajectory):
     def acc(self, value) -> None:
         self._a = tuple(np.asarray(value, dtype=float).tolist())
 
-    def advance(self, target_xy, remaining: float, dt: float) -> np.ndarray:
+    def advance(self, target_xy, remaining: float, dt: float, sub_times: tuple = ()) -> np.ndarray:
+        """:meth:`SwingTrajectory.advance`; also samples the cycle's polynomials at ``sub_times``.
+
+        ``sub_times`` (s, each in ``(0, dt)``): the commanded positions at those times after the
+        start of the cycle, on the same polynomials as the cycle's end (to rounding), are left
+        in :attr:`sub` as (x, y, z) tuples (the engine's substep targets).
+        """
         remaining = max(float(remaining), dt)
-        if self._tp[0] != dt:
-            self._tp = (dt, (dt**3, dt**4, dt**5))
-        tp = self._tp[1]
+        if self._tp[0] != dt or self._tp[2] != sub_times:
+            self._tp = (dt, (dt**3, dt**4, dt**5), sub_times, tuple((t, t * t, t**3, t**4, t**5) for t in sub_times))
+        tp, subs = self._tp[1], self._tp[3]
         (px, py, pz), (vx, vy, vz), (ax, ay, az) = self._p, self._v, self._a
         tx, ty = float(target_xy[0]), float(target_xy[1])
         den = (2 * remaining**3, 2 * remaining**4, 2 * remaining**5)
-        x, vx, ax = _quintic(px, vx, ax, tx, remaining, dt, den, tp)
-        y, vy, ay = _quintic(py, vy, ay, ty, remaining, dt, den, tp)
+        x, vx, ax, sx = _quintic(px, vx, ax, tx, remaining, dt, den, tp, subs)
+        y, vy, ay, sy = _quintic(py, vy, ay, ty, remaining, dt, den, tp, subs)
         t_apex = 0.5 * (self.elapsed + remaining) - self.elapsed
         if not self._descending and t_apex > 0.5 * dt:
             den = (2 * t_apex**3, 2 * t_apex**4, 2 * t_apex**5)
-            z, vz, az = _quintic(pz, vz, az, self.ground_z + self.swing_height, t_apex, dt, den, tp)
+            z, vz, az, sz = _quintic(pz, vz, az, self.ground_z + self.swing_height, t_apex, dt, den, tp, subs)
             if t_apex <= 1.5 * dt:
                 self._descending = True
         else:
             self._descending = True
-            z, vz, az = _quintic(pz, vz, az, self.ground_z, remaining, dt, den, tp)
+            z, vz, az, sz = _quintic(pz, vz, az, self.ground_z, remaining, dt, den, tp, subs)
         self._p, self._v, self._a = (x, y, z), (vx, vy, vz), (ax, ay, az)
+        self.sub = list(zip(sx, sy, sz, strict=True))
         self.pos = np.array(self._p)
         self.elapsed += dt
         return self.pos
@@ -187,23 +208,25 @@ class BulletConfig:
         dt: control cycle (s).
         substeps: physics steps per control cycle (physics step ``dt / substeps``). Default 3
             (3.33 ms), with ``solver="dantzig"`` and the merged rigid upper body
-            (:data:`~.model.RIGID_UPPER_URDF_PATH`). Measured on the 2-core VM (timings vary by
-            +-30 % from run to run), nominal 30 mm/step walk: ``stepSimulation`` 0.26-0.47 ms
-            per cycle; :meth:`NaoBulletBackend.step` costs 1.36-1.43x that (0.1-0.17 ms of
-            Python and other PyBullet calls per cycle), the engine with the nominal plan
-            0.38-0.59 ms per cycle in a lean loop (17-26x real time per core; was 8 PGS
-            substeps: 2.3 ms raw, 3.1 ms, 3.2x). 60 s walks: ZMP (CoP)
-            - reference RMS x/y forward 14.4/16.6 mm, in place 3.3/16.5 mm (was 15.9/20.1 and
-            8.3/28.1), CoM RMS 0.30/0.33 and 0.10/0.34 mm (was 0.47/0.49, 0.24/0.63), sole tilt
-            0.03 deg (was 0.14), slide 0.02 mm/step (was 0.03-0.12); fall / no fall after 16
-            torso pushes as with the 1 kHz references (10 substeps, Dantzig and the former PGS x
-            50). 2 substeps (5 ms) walk as well (ZMP RMS 11.4/18.8, 3.5/18.8 mm) but fail the
-            env's physics checks (the ball pendulum loses > 1 % energy, the free-floating
-            momentum test gets a 0.017 N s spurious z impulse); 4 substeps give ZMP x 20.8 mm
-            forward. The former limit of 1.25 ms belonged to the PGS solver: with 30 iterations
-            it does not converge on this chain (joint errors of 5-20 mrad at 2.5-5 ms, the
-            swing foot sags and strikes one cycle early), so its quality fell with every longer
-            step; with the exact solver the step is limited by integration accuracy instead.
+            (:data:`~.model.RIGID_UPPER_URDF_PATH`). The joints are commanded at every substep
+            along the commanded CoM and swing foot (IK at each substep end). Measured on the
+            2-core VM (timings vary by +-30 % from run to run), nominal 30 mm/step walk
+            (``benchmarks/bench_bullet_engine.py``): ``stepSimulation`` 0.31-0.41 ms per cycle;
+            :meth:`NaoBulletBackend.step` costs 1.55-1.66x that (about 0.19 ms of Python and
+            other PyBullet calls per cycle: sensing 50 us, posture and the substeps' IK 45 us,
+            commanded CoM and swing 45 us, motor commands 16 us), 15-18x real time per core.
+            60 s walks (``benchmarks/bench_bullet_walk.py``): ZMP (CoP) - reference RMS x/y
+            forward 5.9/6.8 mm, in place 5.0/6.5 mm, CoM RMS 0.80/0.16 and 0.08/0.16 mm, sole
+            tilt 0.02 deg, slide 0.02 mm/step. Push outcomes (16 torso pushes) as with the 1 kHz
+            references (10 substeps, Dantzig and PGS x 50) in 15 of 16 cases; the smallest
+            falling impulse per direction is 3-8 % above the 1 kHz reference's (one case lies
+            between the two thresholds). 6 substeps: the engine costs 1.38x the physics at
+            10.8x real time. 2 substeps (5 ms) fail the env's physics checks (the ball
+            pendulum loses > 1 % energy, the free-floating momentum test gets a 0.017 N s
+            spurious z impulse). The former limit of 1.25 ms belonged to the PGS solver: with
+            30 iterations it does not converge on this chain (joint errors of 5-20 mrad at
+            2.5-5 ms, the swing foot sags and strikes one cycle early); with the exact solver
+            the step is limited by integration accuracy instead.
         solver_iterations: PyBullet constraint-solver iterations per physics step (used by
             ``solver="pgs"``, and by the Dantzig solver only as its fallback).
         solver: ``"dantzig"`` (default): Bullet's MLCP solver with the Dantzig pivoting method,
@@ -227,14 +250,13 @@ class BulletConfig:
         landing_lead: cycles before the end of the step at which the swing sole reaches the
             ground (0: at the end of the touchdown cycle). By the shared timing convention
             (:mod:`nao_balance_env.backends.lipm`) the ZMP of the touchdown sample is still on
-            the old foot and the preview law moves it to the new foot during the first cycle
-            of the new step, so the new foot need only be down at the end of the touchdown
-            cycle; landing earlier lets the (slightly sagging) swing foot strike the ground one
-            cycle before the switch, which costs more CoP error than it saves (measured).
+            the old foot and moves to the new foot during the first cycle of the new step, so
+            the new foot need only be down at the end of the touchdown cycle.
         lift_delay: cycles at the start of a step during which the new swing foot (the old
-            support foot) is held on the ground while the ZMP moves across (0: it lifts at
-            once, following its minimum-jerk profile, which barely leaves the ground in the
-            first cycle; 1 measured worse: the held foot keeps load one cycle longer).
+            support foot) is held on the ground (0: it lifts at once, following its
+            minimum-jerk profile). With ``transfer_zmp="hold"`` the load moves to the new foot
+            at once, so 0 is right; with ``"ramp"`` 1 gives a double-support transfer cycle
+            (lateral RMS 14 instead of 17 mm, still far from "hold").
         state_feedback: observer gains ``L = (L_c, L_v, L_p)`` per state component: the
             estimate is ``x_hat = x_pred + L (y - x_pred)`` with the prediction ``x_pred =
             A x_hat + B u`` (the desired state) and the measurement ``y`` = measured CoM, CoM
@@ -247,17 +269,34 @@ class BulletConfig:
             The CoP is not fed back by default: it differs from the LIPM ZMP by the multibody
             terms and the contact transients at the support switch (tens of mm).
         com_iterations: full-body CoM correction iterations per cycle (warm-started).
-        dynamics_filter: EXPERIMENTAL, off by default. If True, correct the commanded CoM so
-            that the ZMP of the commanded multibody motion (not only of the LIPM) follows the
-            desired ZMP (Kajita et al. 2003 "dynamics filter", causal form: see
-            :meth:`NaoBulletBackend._dynamics_correction`). It cancels the model error mid-step,
-            but the offset kinks at support switches (amplified by ``z/(g dt^2)`` ~ 260) and the
-            measured CoP gets worse there; forward walking fell after 5 s in a 60 s test.
-        dynamics_filter_height: pendulum height (m) used to turn the predicted multibody-ZMP
-            error into a CoM correction (the correction moves mostly the torso, whose CoM is
-            higher than the whole-body CoM).
-        dynamics_filter_horizon: cycles of past and of predicted future error weighed by the
-            correction kernel.
+        transfer_zmp: ``"hold"`` (default): in the first cycle after a support switch the LIPM
+            ZMP is held at the new value ``p + u dt`` for the whole cycle (the desired state
+            and the commanded CoM follow that solution); ``"ramp"``: the ZMP-rate ramp of the
+            thesis's model as in every other cycle. Measured (10 s walks, 30 mm/step and in
+            place): lateral ZMP (CoP) RMS 6.8 / 6.5 mm with "hold" against 17.5 / 16.6 mm with
+            "ramp", whose ramp passes through the gap between the feet: the CoP sits on the
+            new foot's inner edge for two cycles and then on its outer edge.
+        command_blend_rate: natural frequency (rad/s) of the critically damped blend that
+            moves the commanded CoM from its previous value to the new estimate (the
+            estimate jumps by ``L`` times the measurement residual every cycle; commanding the
+            jump at once would put an acceleration spike of ~ jump / dt^2 into every cycle).
+        swing_compensation: gain ``beta`` (dimensionless) of the swing compensation
+            ``d = beta HP(p_left + p_right)`` added to the commanded CoM (per plane), where
+            ``HP`` is a second-order high-pass (cutoff :attr:`swing_compensation_cutoff`,
+            damping 0.7; it rejects the ramp of steady walking) of the sum of the commanded
+            foot positions (continuous across support switches; its second derivative is
+            the swing foot's acceleration). The swinging leg's horizontal acceleration
+            ``a`` moves the multibody ZMP by about ``kappa a`` (its mass is low, the
+            torso that balances its momentum high); the CoM acceleration that cancels it
+            is ``beta a`` with ``beta = kappa g / z``: a regression of the model's point-mass
+            ZMP on the swing acceleration gives ``kappa`` = 3.3 mm per m/s^2 (``beta`` 0.13);
+            measured best ``beta`` 0.09-0.10 (forward walk x ZMP RMS 14.3 mm without, 7.1 mm
+            with 0.09, 5.9 mm with 0.10 at a 2 rad/s cutoff; 6.1-8.2 mm for cutoffs of 1-6
+            rad/s). 0 disables it.
+        swing_compensation_cutoff: cutoff (rad/s) of the swing compensation's high-pass.
+        support_blend_cycles: after a support switch the IK moves the new support foot from
+            where it was commanded to land to where it was measured to land over this many
+            cycles (smoothstep), so a landing error does not jump the joint targets.
         joint_time_constant: time constant (s) of the joint position servo; PyBullet's
             ``positionGain`` is ``physics_dt / joint_time_constant`` so the servo does not
             change with ``substeps``.
@@ -297,9 +336,11 @@ class BulletConfig:
     lift_delay: int = 0
     state_feedback: tuple = (0.1, 0.1, 0.0)
     com_iterations: int = 1
-    dynamics_filter: bool = False
-    dynamics_filter_height: float = 0.255
-    dynamics_filter_horizon: int = 50
+    transfer_zmp: str = "hold"
+    command_blend_rate: float = 20.0
+    swing_compensation: float = 0.1
+    swing_compensation_cutoff: float = 2.0
+    support_blend_cycles: int = 10
     joint_time_constant: float = 0.02
     velocity_gain: float = 1.0
     rigid_upper_body: bool = True
@@ -317,11 +358,11 @@ class BulletConfig:
 
     def __post_init__(self):
         for name in ("dt", "com_height", "gravity", "fall_height", "fall_tilt", "joint_time_constant",
-                     "dynamics_filter_height"):
+                     "command_blend_rate", "swing_compensation_cutoff"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ValueError(f"BulletConfig.{name} must be a finite positive number, got {v!r}")
-        for name in ("substeps", "solver_iterations", "com_iterations", "dynamics_filter_horizon"):
+        for name in ("substeps", "solver_iterations", "com_iterations", "support_blend_cycles"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"BulletConfig.{name} must be an integer >= 1, got {v!r}")
@@ -333,13 +374,16 @@ class BulletConfig:
             raise ValueError(f"BulletConfig.sensor_delay must be an integer >= 0, got {self.sensor_delay!r}")
         if not self.body_collision and not self.rigid_upper_body:
             raise ValueError("BulletConfig.body_collision=False needs rigid_upper_body=True (foot-only URDF)")
+        if self.transfer_zmp not in ("hold", "ramp"):
+            raise ValueError(f"BulletConfig.transfer_zmp must be 'hold' or 'ramp', got {self.transfer_zmp!r}")
         if self.solver not in _SOLVER_TYPES:
             raise ValueError(f"BulletConfig.solver must be one of {sorted(_SOLVER_TYPES)}, got {self.solver!r}")
         if not (isinstance(self.global_cfm, (int, float)) and math.isfinite(self.global_cfm) and self.global_cfm >= 0):
             raise ValueError(f"BulletConfig.global_cfm must be a finite number >= 0, got {self.global_cfm!r}")
         if len(self.state_feedback) != 3 or not all(0.0 <= float(v) <= 1.0 for v in self.state_feedback):
             raise ValueError(f"BulletConfig.state_feedback must be three gains in [0, 1], got {self.state_feedback!r}")
-        for name in ("contact_stiffness", "contact_damping", "effort_scale", "swing_height", "com_noise", "com_vel_noise", "zmp_noise", "ground_friction"):
+        for name in ("contact_stiffness", "contact_damping", "effort_scale", "swing_height", "com_noise", "com_vel_noise",
+                     "zmp_noise", "ground_friction", "swing_compensation"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise ValueError(f"BulletConfig.{name} must be a finite number >= 0, got {v!r}")
@@ -362,6 +406,7 @@ class _Measurement:
     zmp: np.ndarray | None
     contact: dict = field(default_factory=dict)
     planar: tuple = ()  # (com x, y, com_vel x, y, zmp x, y) as floats for the estimator; zmp None in the air
+    compensation: tuple = (0.0, 0.0, 0.0, 0.0)  # the engine's swing compensation then (d_x, d_y, d_dot_x, d_dot_y)
 
     def __post_init__(self):
         if not self.planar:
@@ -392,7 +437,6 @@ class NaoBulletBackend:
         self._B = np.asarray(self.gains.B)
         self._A_rows = tuple(tuple(float(v) for v in row) for row in self._A)
         self._B_vec = tuple(float(v) for v in self._B)
-        self._dyn_kernel = self._make_dyn_kernel()
         try:
             self.client = p.connect(p.GUI if self.gui else p.DIRECT)
         except p.error as exc:  # e.g. a second GUI in one process
@@ -423,6 +467,36 @@ class NaoBulletBackend:
             self.close()
         except Exception:
             pass
+
+    def _make_substep_tables(self) -> None:
+        """Per-substep coefficient tables of the commanded CoM (floats, scalar math in step()).
+
+        For the ends ``t_i = i h`` of substeps ``i = 1 .. ns - 1`` (``h = dt / ns``): the LIPM
+        CoM row ``c(t_i) = a . (c, c_dot, p) + b u`` (exact discretisation over ``t_i``), the
+        critically damped blend's transition ``(e, e_dot)(t_i) = E_i (e, e_dot)(0)`` (also at
+        ``t_ns = dt``) and the cubic Hermite weights of the CoM offset; the swing samples'
+        times. The substep ends share the cycle's formulas, so the last one equals the cycle's
+        end state.
+        """
+        cfg = self.config
+        ns, dt, h = cfg.substeps, cfg.dt, cfg.physics_dt
+        w = cfg.command_blend_rate
+        m = np.array([[0.0, 1.0], [-w * w, -2.0 * w]])
+        rows = []
+        for i in range(1, ns):
+            a_i, b_i, _ = discretise(i * h, cfg.com_height, cfg.gravity)
+            e_i = scipy.linalg.expm(m * (i * h))
+            rows.append((*(float(v) for v in a_i[0]), float(b_i[0]), float(e_i[0, 0]), float(e_i[0, 1])))
+        self._sub_rows = tuple(rows)  # (a0, a1, a2, b, E00, E01) per intermediate substep end
+        self._blend_end = tuple(float(v) for v in scipy.linalg.expm(m * dt).ravel())
+        herm = []
+        for i in range(1, ns):
+            f = i / ns
+            herm.append((2 * f**3 - 3 * f**2 + 1, (f**3 - 2 * f**2 + f) * dt, -2 * f**3 + 3 * f**2, (f**3 - f**2) * dt))
+        self._offset_hermite = tuple(herm)
+        self._sub_times = tuple(i * h for i in range(1, ns))
+        self._vmax_h = tuple(float(v) * h for v in self._vmax)
+        self._vmax_h_min = min(self._vmax_h)
 
     def _build_world(self) -> None:
         cid = self.client
@@ -495,24 +569,7 @@ class NaoBulletBackend:
         self._forces = self._effort.tolist()
         self._kp = [cfg.position_gain] * n_leg
         self._kd = [cfg.velocity_gain] * n_leg
-        self._vmax_dt = self._vmax * cfg.dt
-        # cubic Hermite over the cycle, sampled at the substep starts t_i = i / substeps: the
-        # servo of substep i gets the target position at its start and the mean target velocity
-        # over it ((P_{i+1} - P_i) / h), so a servo that tracks exactly stays on the path (a
-        # target at the substep's end would make it lead by one physics step)
-        ns, dt = cfg.substeps, cfg.dt
-        t = np.arange(ns + 1) / ns
-        hb = np.stack([2 * t**3 - 3 * t**2 + 1, (t**3 - 2 * t**2 + t) * dt, -2 * t**3 + 3 * t**2, (t**3 - t**2) * dt],
-                      axis=1)  # fmt: skip
-        basis = np.vstack([hb[:-1], (hb[1:] - hb[:-1]) / cfg.physics_dt])  # (2 ns, 4) on (q0, v0, q1, v1)
-        # the end velocity v1 = (1.5 q1 - 2 q0 + 0.5 q_prev) / dt (second-order backward
-        # difference; targets are C1 across cycles) folded in: rows on (q0, v0, q1, q_prev), the
-        # last row gives v1 itself
-        v1_row = np.array([-2.0 / dt, 0.0, 1.5 / dt, 0.5 / dt])
-        w = np.zeros((4, 4))
-        w[0, 0] = w[1, 1] = w[2, 2] = 1.0
-        w[3] = v1_row
-        self._hermite_basis = np.vstack([basis @ w, v1_row])  # (2 ns + 1, 4)
+        self._make_substep_tables()
         self._masses = np.array(masses)
         self._mass = float(self._masses.sum())
         dyn = p.getDynamicsInfo(rid, -1, physicsClientId=cid)
@@ -597,10 +654,12 @@ class NaoBulletBackend:
         # posture: torso position from the CoM, then joint angles and velocities
         com = np.array([x[0, 0], x[1, 0], cfg.com_height])
         self._com_offset = tuple(self.kin.com_from_legs(np.zeros(6), np.zeros(6)))
-        torso, q = self._solve_posture(com, self._feet_world, iterations=8)
+        feet = {side: tuple(float(v) for v in pos) for side, pos in self._feet_world.items()}
+        torso, q = self._solve_posture(tuple(com.tolist()), feet, iterations=8)
+        torso, q = np.array(torso), np.array(q)
         vel = np.array([x[0, 1], x[1, 1], 0.0])
         eps = 1e-4
-        torso2, q2 = self._solve_posture(com + vel * eps, self._feet_world, iterations=8)
+        q2 = np.array(self._solve_posture(tuple((com + vel * eps).tolist()), feet, iterations=8)[1])
         qd = (q2 - q) / eps
         cid, rid = self.client, self.robot
         self._set_torso(torso, vel)
@@ -612,20 +671,21 @@ class NaoBulletBackend:
                 rid, j, p.POSITION_CONTROL, targetPosition=float(ang), force=float(eff),
                 positionGain=cfg.position_gain, velocityGain=cfg.velocity_gain, physicsClientId=cid,
             )
-        self._q_cmd = q.copy()
-        self._q_prev = q - qd * cfg.dt
-        self._qd_cmd = qd.copy()
+        self._q_cmd = tuple(q.tolist())
         self._command(q, qd)
         self._torso_cmd = torso
-        pts = self._world_points(torso, q)
-        self._dyn_pts = [pts, pts]  # commanded mass points at the previous and current time
-        self._dc = [np.zeros(2), np.zeros(2)]  # CoM correction at the previous and current time
-        self._dyn_past = deque([np.zeros(2)] * cfg.dynamics_filter_horizon, maxlen=cfg.dynamics_filter_horizon)
-        self._dyn_step = []  # side-normalised error per phase of the current step
-        self._dyn_last = []  # ... of the last completed step (the prediction of the next ones)
-        self._phase = 0
-        self._dyn_warm = 1
-        self._com_offset_unc = self._com_offset
+        self._transfer = False
+        # commanded CoM without the swing compensation (end of the last cycle): (c, c_dot) per plane
+        self._cmd_base = ((x[0, 0], x[0, 1]), (x[1, 0], x[1, 1]))
+        # CoM offset (com - torso) at the last two cycle ends and its rate (Hermite in the cycle)
+        off = tuple(float(v) for v in np.asarray(com) - torso)
+        self._offset_hist = (off, off, (0.0, 0.0, 0.0))
+        # swing compensation: high-pass state (a, a_dot) per plane, at rest for the feet now
+        wc = cfg.swing_compensation_cutoff
+        self._hp = [((sup[j] + sw[j]) / (wc * wc), 0.0) for j in (0, 1)]
+        self._comp = (0.0, 0.0, 0.0, 0.0)  # swing compensation (d_x, d_y, d_dot_x, d_dot_y) now
+        self._sup_blend = None  # (commanded landing, measured landing) after a switch
+        self._phase = 0  # cycles elapsed in the current step
         self._measure()
         self._x_hat = self._estimate()
 
@@ -636,7 +696,9 @@ class NaoBulletBackend:
         p.resetBaseVelocity(self.robot, list(lin_vel), [0, 0, 0], physicsClientId=self.client)
 
     def _solve_posture(self, com, feet, iterations: int):
-        """Torso position (world) and leg angles (12,) whose full-body CoM is ``com``.
+        """Torso position (world, 3-tuple) and leg angles (12-tuple) whose full-body CoM is ``com``.
+
+        ``com`` and the feet positions (``{LEFT: (x, y, z), RIGHT: (x, y, z)}``) are float tuples.
 
         Feet flat and torso upright, so the flat-foot IK applies (HipYawPitch = 0 on both legs).
         Fixed-point iteration on the torso position, warm-started with the previous cycle's
@@ -648,9 +710,9 @@ class NaoBulletBackend:
         kl, kr = kin._flat["left"], kin._flat["right"]
         ux, uy, uz = kin._upper_moment
         inv = 1.0 / kin.total_mass
-        lx, ly, lz = np.asarray(feet[LEFT], dtype=float).tolist()
-        rx, ry, rz = np.asarray(feet[RIGHT], dtype=float).tolist()
-        cx, cy, cz = float(com[0]), float(com[1]), float(com[2])
+        lx, ly, lz = feet[LEFT]  # float 3-tuples (scalar math)
+        rx, ry, rz = feet[RIGHT]
+        cx, cy, cz = com
         ox, oy, oz = self._com_offset
         for _ in range(iterations):
             tx, ty, tz = cx - ox, cy - oy, cz - oz
@@ -661,19 +723,7 @@ class NaoBulletBackend:
         self._com_offset = (ox, oy, oz)
         # the legs are solved for the torso before the last offset update; the residual CoM
         # error is the change of the offset in the last iteration (sub-mm, carried to the next cycle)
-        return np.array([tx, ty, tz]), np.array(ql + qr)
-
-    def _hermite(self, q0, v0, q1, q_prev):
-        """Cubic Hermite over one cycle from ``(q0, v0)`` to ``(q1, v1)``.
-
-        ``v1`` is the second-order backward difference of ``q_prev, q0, q1``. Returns the joint
-        targets and velocities per substep (lists; substep ``i`` gets the path's position at its
-        start and its mean velocity over it) and ``v1`` (array).
-        """
-        ns = self.config.substeps
-        out = self._hermite_basis @ np.array((q0, v0, q1, q_prev))
-        lists = out[: 2 * ns].tolist()
-        return lists[:ns], lists[ns:], out[2 * ns]
+        return (tx, ty, tz), ql + qr
 
     def _command(self, q_target, qd_target) -> None:
         cfg = self.config
@@ -706,44 +756,115 @@ class NaoBulletBackend:
                 f"landing_y (m), remaining_time (s)], got {action!r}"
             )
         cfg = self.config
-        dt = cfg.dt
+        dt, h, ns = cfg.dt, cfg.physics_dt, cfg.substeps
         remaining = max(al[4], dt)
         n_rem = max(1, int(round(remaining / dt)))
         touchdown = n_rem == 1
-        # 1-2: estimate and desired LIPM state
-        p_des_now = np.array((self._x_des[0][2], self._x_des[1][2])) if cfg.dynamics_filter else None
-        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._A_rows
-        bb0, bb1, bb2 = self._B_vec
+        # 1-2: estimate and desired LIPM state (scalar math); transfer cycle: ZMP held at p + u dt
         (xc, xv, xp), (yc, yv, yp) = self._x_hat
         ux, uy = al[0], al[1]
+        if self._transfer:
+            xp, yp, ux, uy = xp + ux * dt, yp + uy * dt, 0.0, 0.0
+            self._transfer = False
+        (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = self._A_rows
+        bb0, bb1, bb2 = self._B_vec
         dcx, dcy = a0 * xc + a1 * xv + a2 * xp + bb0 * ux, a0 * yc + a1 * yv + a2 * yp + bb0 * uy
+        dvx, dvy = b0 * xc + b1 * xv + b2 * xp + bb1 * ux, b0 * yc + b1 * yv + b2 * yp + bb1 * uy
         self._x_des = (
-            (dcx, b0 * xc + b1 * xv + b2 * xp + bb1 * ux, c0 * xc + c1 * xv + c2 * xp + bb2 * ux),
-            (dcy, b0 * yc + b1 * yv + b2 * yp + bb1 * uy, c0 * yc + c1 * yv + c2 * yp + bb2 * uy),
-        )  # x_hat A^T + u B per plane, in scalar math
-        # 3: swing foot
+            (dcx, dvx, c0 * xc + c1 * xv + c2 * xp + bb2 * ux),
+            (dcy, dvy, c0 * yc + c1 * yv + c2 * yp + bb2 * uy),
+        )  # x_hat A^T + u B per plane
+        # 3: swing foot (cycle end and substep ends) and the support foot the IK uses
         sup = self._support_pos
         target = (float(sup[0]) + al[2], float(sup[1]) + al[3])
         n_fly = n_rem - cfg.landing_lead
+        swing = self._swing
         if self._phase < cfg.lift_delay and n_fly >= 2:
-            swing_pos = self._swing.pos  # load-transfer cycle: the old support foot stays down
+            swing_pos = swing._p  # load-transfer cycle: the old support foot stays down
+            swing_sub = [swing_pos] * (ns - 1)
+            swing_vel = (0.0, 0.0)
         else:
-            swing_pos = self._swing.advance(target, max(n_fly, 1) * dt, dt)
-        feet = {self.support_side: sup, -self.support_side: swing_pos}
-        # 4-5: posture
-        if cfg.dynamics_filter:
-            dc_next = self._dynamics_correction(n_rem)
-            com = np.array([dcx + dc_next[0], dcy + dc_next[1], cfg.com_height])
-        else:
-            com = (dcx, dcy, cfg.com_height)
+            swing.advance(target, max(n_fly, 1) * dt, dt, self._sub_times)
+            swing_pos, swing_sub, swing_vel = swing._p, swing.sub, swing._v
+        if self._sup_blend is not None:
+            landed_cmd, landed = self._sup_blend
+            f = min(1.0, (self._phase + 1) / cfg.support_blend_cycles)
+            sup = landed_cmd + (f * f * (3.0 - 2.0 * f)) * (landed - landed_cmd)
+            if f >= 1.0:
+                self._sup_blend = None
+        self._feet_world[self.support_side] = sup
+        sup = tuple(sup.tolist())
+        sx, sy = sup[0], sup[1]
+        # 4: commanded CoM at the substep ends: LIPM arc + blend to the estimate + swing compensation
+        (bx, bvx), (by, bvy) = self._cmd_base
+        ex, evx, ey, evy = bx - xc, bvx - xv, by - yc, bvy - yv
+        cxs = [r0 * xc + r1 * xv + r2 * xp + rb * ux + m0 * ex + m1 * evx for r0, r1, r2, rb, m0, m1 in self._sub_rows]
+        cys = [r0 * yc + r1 * yv + r2 * yp + rb * uy + m0 * ey + m1 * evy for r0, r1, r2, rb, m0, m1 in self._sub_rows]
+        m00, m01, m10, m11 = self._blend_end
+        bx, by = dcx + m00 * ex + m01 * evx, dcy + m00 * ey + m01 * evy
+        self._cmd_base = ((bx, dvx + m10 * ex + m11 * evx), (by, dvy + m10 * ey + m11 * evy))
+        cxs.append(bx)
+        cys.append(by)
+        beta = cfg.swing_compensation
+        if beta:
+            wc = cfg.swing_compensation_cutoff
+            w2, zw = wc * wc, 1.4 * wc  # damping 0.7
+            comp = []
+            for j, cs, s0 in ((0, cxs, sx), (1, cys, sy)):
+                a, ad = self._hp[j]
+                us = [s0 + q[j] for q in swing_sub]
+                us.append(s0 + swing_pos[j])
+                for i, u in enumerate(us):
+                    # y = HP(u) = u - 2 zeta w a' - w^2 a with a'' = y (semi-implicit Euler per substep)
+                    ad += h * (u - zw * ad - w2 * a)
+                    a += h * ad
+                    y = u - zw * ad - w2 * a
+                    cs[i] += beta * y
+                self._hp[j] = (a, ad)
+                # d_dot = beta y_dot, y_dot = u_dot - 2 zeta w y - w^2 a' (u_dot: swing velocity)
+                comp.append((beta * y, beta * (swing_vel[j] - zw * y - w2 * ad)))
+            self._comp = (comp[0][0], comp[1][0], comp[0][1], comp[1][1])
+        # 5: posture at the cycle end (full-body CoM iteration), then at the substep ends
+        swing_is_left = self.support_side == RIGHT
+        feet = {LEFT: swing_pos, RIGHT: sup} if swing_is_left else {LEFT: sup, RIGHT: swing_pos}
+        zc = cfg.com_height
+        com = (cxs[-1], cys[-1], zc)
         torso, q = self._solve_posture(com, feet, cfg.com_iterations)
-        qc = self._q_cmd
-        q = np.minimum(np.maximum(q, qc - self._vmax_dt), qc + self._vmax_dt)
-        hyp = 0.5 * (q[0] + q[6])  # one motor on the real robot
-        q[0] = q[6] = hyp
-        # 6: physics with targets interpolated over the substeps
-        q0 = self._q_cmd
-        qs, vs, v1 = self._hermite(q0, self._qd_cmd, q, self._q_prev)
+        o1 = (com[0] - torso[0], com[1] - torso[1], com[2] - torso[2])
+        o0, om1, do0 = self._offset_hist
+        do1 = ((1.5 * o1[0] - 2.0 * o0[0] + 0.5 * om1[0]) / dt, (1.5 * o1[1] - 2.0 * o0[1] + 0.5 * om1[1]) / dt,
+               (1.5 * o1[2] - 2.0 * o0[2] + 0.5 * om1[2]) / dt)  # fmt: skip
+        self._offset_hist = (o1, o0, do1)
+        kin = self.kin
+        ik, kl, kr = kin._leg_ik_flat, kin._flat["left"], kin._flat["right"]
+        spx, spy, spz = sup
+        # joint path at the substep ends (HipYawPitch is 0 on both legs in the flat-foot IK, so the
+        # two joints driven by one motor on the robot stay equal)
+        path = [self._q_cmd]
+        for i, (h00, h10, h01, h11) in enumerate(self._offset_hermite):
+            tx = cxs[i] - (h00 * o0[0] + h10 * do0[0] + h01 * o1[0] + h11 * do1[0])
+            ty = cys[i] - (h00 * o0[1] + h10 * do0[1] + h01 * o1[1] + h11 * do1[1])
+            tz = zc - (h00 * o0[2] + h10 * do0[2] + h01 * o1[2] + h11 * do1[2])
+            wx, wy, wz = swing_sub[i]
+            if swing_is_left:
+                path.append(ik(kl, wx - tx, wy - ty, wz - tz) + ik(kr, spx - tx, spy - ty, spz - tz))
+            else:
+                path.append(ik(kl, spx - tx, spy - ty, spz - tz) + ik(kr, wx - tx, wy - ty, wz - tz))
+        path.append(q)
+        # the Nao's joint velocity limits per substep; substep i's servo gets the path's position
+        # at its start and its mean velocity over it
+        inv_h = 1.0 / h
+        vs = []
+        prev = path[0]
+        for i in range(1, ns + 1):
+            cur = path[i]
+            diff = [c - b for c, b in zip(cur, prev, strict=True)]
+            if max(map(abs, diff)) > self._vmax_h_min:  # some joint may be too fast: clip per joint
+                diff = [d if -lim <= d <= lim else (lim if d > 0 else -lim) for d, lim in zip(diff, self._vmax_h, strict=True)]
+                cur = path[i] = tuple(b + d for b, d in zip(prev, diff, strict=True))
+            vs.append([d * inv_h for d in diff])
+            prev = cur
+        qs = path[:-1]
         cid, rid, idx = self.client, self.robot, self._leg_all
         ctrl, forces, kp, kd = p.POSITION_CONTROL, self._forces, self._kp, self._kd
         for qt, vt in zip(qs, vs, strict=True):
@@ -754,13 +875,8 @@ class NaoBulletBackend:
                 positionGains=kp, velocityGains=kd, physicsClientId=cid,
             )
             p.stepSimulation(physicsClientId=cid)
-        self._q_prev = q0
-        self._qd_cmd = v1
-        self._q_cmd = q
+        self._q_cmd = tuple(path[-1])
         self._torso_cmd = torso
-        if cfg.dynamics_filter:
-            self._record_dynamics_error(com - np.array([dc_next[0], dc_next[1], 0.0]), feet, p_des_now)
-            self._dc = [self._dc[1], dc_next]
         self._phase += 1
         self.time += dt
         self.cycle += 1
@@ -769,104 +885,6 @@ class NaoBulletBackend:
         if touchdown:
             self._switch_support()
         self._x_hat = self._estimate()
-
-    # ------------------------------------------------------------------ dynamics filter
-    def _make_dyn_kernel(self) -> np.ndarray:
-        """Weights ``w[n]``, ``n = -N..N``, of the bounded solution of the discrete LIPM.
-
-        ``d(k) - (d(k+1) - 2 d(k) + d(k-1)) / (w0^2 dt^2) = -e(k)`` has the solution
-        ``d(k) = -sum_n K r^|n| e(k+n)`` with ``r`` the stable root; truncated to ``|n| <= N``
-        and normalised so a constant error gives ``d = -e``.
-        """
-        cfg = self.config
-        a = cfg.dynamics_filter_height / (cfg.gravity * cfg.dt**2)
-        r = ((1 + 2 * a) - math.sqrt((1 + 2 * a) ** 2 - 4 * a * a)) / (2 * a)
-        n = np.arange(-cfg.dynamics_filter_horizon, cfg.dynamics_filter_horizon + 1)
-        w = r ** np.abs(n)
-        return w / w.sum()
-
-    def _world_points(self, torso, q) -> np.ndarray:
-        """(13, 4) commanded mass points ``[m, x, y, z]`` in world (torso upright at ``torso``)."""
-        pts = np.array(self.kin.link_points_flat(q[:6], q[6:]))
-        pts[:, 1:] += torso
-        return pts
-
-    def _dynamics_correction(self, n_rem: int) -> np.ndarray:
-        """CoM offset (2,) for the end of this cycle that cancels the multibody-ZMP error.
-
-        The error ``e`` (multibody ZMP of the commanded motion minus the desired LIPM ZMP,
-        without the correction's own effect) is known up to the previous time; the rest of
-        the kernel window is predicted from the last completed step's error pattern (same
-        phase; lateral part mirrored with the support side), assuming steps repeat. The
-        offset is the kernel-weighted error with opposite sign (:meth:`_make_dyn_kernel`).
-        """
-        nh = self.config.dynamics_filter_horizon
-        w = self._dyn_kernel
-        # window times k+1-N .. k+1+N; known: up to k-1 (the last N-1 entries of the past)
-        past = np.array(self._dyn_past)  # e(k-N) .. e(k-1)
-        acc = w[: nh - 1] @ past[1:]
-        last = self._dyn_last
-        if last:
-            side = self.support_side
-            pred = np.zeros((nh + 2, 2))  # e(k) .. e(k+1+N)
-            j, n_cur, n_last = self._phase, self._phase + n_rem, len(last)
-            for i in range(nh + 2):
-                ph, sgn = j + i, side
-                if ph >= n_cur:
-                    ph -= n_cur
-                    sgn = -side
-                    while ph >= n_last:
-                        ph -= n_last
-                        sgn = -sgn
-                if ph < n_last:
-                    e = last[ph]
-                    pred[i, 0] = e[0]
-                    pred[i, 1] = sgn * e[1]
-            acc = acc + w[nh - 1:] @ pred
-        return -acc
-
-    def _record_dynamics_error(self, com, feet, p_des_now) -> None:
-        """Multibody-ZMP error at the start of this cycle (time k) of the *uncorrected* motion.
-
-        The uncorrected motion (full-body CoM at the desired LIPM CoM ``com``; its own
-        warm-started posture iteration) does not depend on the correction, so the filter is
-        a pure feedforward (no loop through the error). Centred second differences of the
-        mass points at times k-1, k, k+1; the rotational inertia of the links is neglected.
-        """
-        cfg = self.config
-        kin = self.kin
-        lf, rf = feet[LEFT], feet[RIGHT]
-        ox, oy, oz = self._com_offset_unc
-        tx, ty, tz = float(com[0]) - ox, float(com[1]) - oy, float(com[2]) - oz
-        ql = kin.leg_ik_flat("left", (lf[0] - tx, lf[1] - ty, lf[2] - tz))
-        qr = kin.leg_ik_flat("right", (rf[0] - tx, rf[1] - ty, rf[2] - tz))
-        self._com_offset_unc = kin.com_from_legs_flat(ql, qr)
-        pts = np.array(kin.link_points_flat(ql, qr))
-        pts[:, 1] += tx
-        pts[:, 2] += ty
-        pts[:, 3] += tz
-        p0, p1 = self._dyn_pts
-        m = p1[:, 0]
-        acc = (pts[:, 1:] - 2.0 * p1[:, 1:] + p0[:, 1:]) / cfg.dt**2
-        fz = m * (acc[:, 2] + cfg.gravity)
-        den = fz.sum()
-        zx = (fz @ p1[:, 1] - (m * acc[:, 0]) @ p1[:, 3]) / den
-        zy = (fz @ p1[:, 2] - (m * acc[:, 1]) @ p1[:, 3]) / den
-        self._dyn_pts = [p1, pts]
-        if self._dyn_warm:
-            # no motion history before the reset, or the difference spans a support switch
-            # (the support foot's reference jumps to the measured landing): hold the last value
-            self._dyn_warm -= 1
-            e = self._dyn_past[-1].copy()
-        else:
-            e = np.array([zx, zy]) - p_des_now
-        self._dyn_past.append(e)
-        self._dyn_step.append((float(e[0]), float(self.support_side * e[1])))
-
-    @property
-    def dynamics_offset(self) -> np.ndarray:
-        """CoM offset (2,) the dynamics filter added to the desired CoM in the last cycle (m)."""
-        return self._dc[1].copy()
 
     def push(self, force, duration: float, height: float = 0.0) -> None:
         """Push the torso with a world-frame ``force`` (3,) N for ``duration`` s.
@@ -894,20 +912,27 @@ class NaoBulletBackend:
             self._push = None
 
     def _switch_support(self) -> None:
+        """Touchdown: the swing foot becomes the support foot (at its measured landing point).
+
+        The old support foot starts its swing from where the IK last held it; the IK moves the
+        new support foot from the commanded to the measured landing point over
+        ``support_blend_cycles``; the next cycle is a transfer cycle (``transfer_zmp``).
+        """
         new = -self.support_side
         landed = self.foot_poses[new][1].copy()
         landed[2] = 0.0
-        old_pos = self._support_pos.copy()
+        landed_cmd = self._swing.pos.copy()
+        landed_cmd[2] = 0.0
+        old_pos = np.array(self._feet_world[self.support_side], dtype=float)
         self.support_side = new
         self._support_pos = landed
         self._feet_world[new] = landed
         self._feet_world[-new] = old_pos
         self._swing = _ScalarSwing(old_pos, self.config.swing_height)
+        self._sup_blend = (landed_cmd, landed)
+        self._transfer = self.config.transfer_zmp == "hold"
         self.step_index += 1
-        self._dyn_last = self._dyn_step
-        self._dyn_step = []
         self._phase = 0
-        self._dyn_warm = 2
 
     # ------------------------------------------------------------------ sensing
     def _measure(self) -> None:
@@ -973,7 +998,7 @@ class NaoBulletBackend:
         else:
             mx = my = zmp = None
         self._true = _Measurement(com, com_vel, zmp, {LEFT: f_left, RIGHT: f_right, "other": other},
-                                  (sx, sy, vx, vy, mx, my))
+                                  (sx, sy, vx, vy, mx, my), self._comp)
         meas = self._true
         rng = self._rng
         cfg = self.config
@@ -983,6 +1008,7 @@ class NaoBulletBackend:
                 com_vel=com_vel + rng.normal(0.0, cfg.com_vel_noise, 3) if cfg.com_vel_noise else com_vel,
                 zmp=(zmp + rng.normal(0.0, cfg.zmp_noise, 2)) if (zmp is not None and cfg.zmp_noise) else zmp,
                 contact=meas.contact,
+                compensation=meas.compensation,
             )
         self._delay.append(meas)
         self._meas = self._delay[0]
@@ -996,18 +1022,11 @@ class NaoBulletBackend:
         """Estimated LIPM state ``((c, c_dot, p) x, (c, c_dot, p) y)`` (floats) from the prediction and sensing."""
         lc, lv, lp = self.config.state_feedback
         m = self._meas
-        if self.config.dynamics_filter:
-            xd = np.array(self._x_des)
-            x = xd.copy()
-            # the engine's own dynamics-filter offset is not a LIPM state error
-            dc = self._dc[1]
-            x[:, 0] += lc * (m.com[:2] - dc - xd[:, 0])
-            x[:, 1] += lv * (m.com_vel[:2] - (dc - self._dc[0]) / self.config.dt - xd[:, 1])
-            if m.zmp is not None:
-                x[:, 2] += lp * (m.zmp - xd[:, 2])
-            return tuple(map(tuple, x.tolist()))
         (cx, vx, px), (cy, vy, py) = self._x_des
         mcx, mcy, mvx, mvy, mpx, mpy = m.planar
+        # the engine's own swing compensation (at the measurement's time) is not a LIPM state error
+        dx, dy, dvx, dvy = m.compensation
+        mcx, mcy, mvx, mvy = mcx - dx, mcy - dy, mvx - dvx, mvy - dvy
         if mpx is not None:
             px, py = px + lp * (mpx - px), py + lp * (mpy - py)
         return ((cx + lc * (mcx - cx), vx + lv * (mvx - vx), px),
@@ -1098,6 +1117,15 @@ class NaoBulletBackend:
         return np.array(((cx - sx, vx, px - sx), (cy - sy, vy, py - sy)))
 
     @property
+    def swing_compensation(self) -> tuple:
+        """Swing compensation ``(d_x, d_y, d_dot_x, d_dot_y)`` in the commanded CoM now (m, m/s).
+
+        See :attr:`BulletConfig.swing_compensation`; the commanded CoM is the desired LIPM CoM
+        (:attr:`desired_state`) plus the command blend plus this offset.
+        """
+        return self._comp
+
+    @property
     def desired_state(self) -> np.ndarray:
         """Desired LIPM state (2, 3) commanded in the last cycle, world."""
         return np.array(self._x_des)
@@ -1110,7 +1138,7 @@ class NaoBulletBackend:
     @property
     def joint_targets(self) -> np.ndarray:
         """Last commanded leg joint angles (12,), left then right, hip to ankle (rad)."""
-        return self._q_cmd.copy()
+        return np.array(self._q_cmd)
 
     def leg_joint_angles(self) -> np.ndarray:
         """Measured leg joint angles (12,), left then right (rad)."""
