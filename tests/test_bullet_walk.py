@@ -87,22 +87,66 @@ def test_swing_compensation_cancels_the_swing_legs_zmp_error():
     assert rms[0.1][0] < 0.6 * rms[0.0][0]
 
 
-def test_estimate_discounts_the_engines_own_compensation():
-    """The estimator compares the measured CoM minus the commanded swing compensation with the LIPM."""
+def _compensated_walk(feedback, cycles=300):
     walk = NominalWalk(step_length=0.03)
-    b = NaoBulletBackend(BulletConfig(state_feedback=(1.0, 1.0, 0.0)))
+    b = NaoBulletBackend(BulletConfig(state_feedback=feedback))
+    rows = []
     try:
         b.reset(walk.first_support, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
-        seen = 0.0
-        for k in range(60):
+        for k in range(cycles):
             b.step(walk.action(k, b.lipm_state_support))
-            dx, dy, dvx, dvy = b.swing_compensation
-            seen = max(seen, abs(dx))
-            np.testing.assert_allclose(b.lipm_state[:, 0], b.true_com[:2] - (dx, dy), rtol=0, atol=1e-12)
-            np.testing.assert_allclose(b.lipm_state[:, 1], b.true_com_vel[:2] - (dvx, dvy), rtol=0, atol=1e-12)
-        assert seen > 1e-4  # the compensation is active in forward walking
+            rows.append((*b.swing_compensation, *b.lipm_state[:, :2].ravel(), *b.true_com[:2], *b.true_com_vel[:2],
+                         b.desired_state[0, 0]))
     finally:
         b.close()
+    return np.array(rows)
+
+
+def test_estimate_discounts_the_engines_own_compensation():
+    """The estimator compares the measured CoM minus the commanded swing compensation with the LIPM;
+    the compensation reported is the one commanded, and its rate is its time derivative."""
+    # estimate = measurement (gains 1): exactly the measured CoM and velocity minus the compensation
+    r = _compensated_walk((1.0, 1.0, 0.0))
+    dx, dy, dvx, dvy = r[:, :4].T
+    np.testing.assert_allclose(r[:, [4, 6]], r[:, 8:10] - np.stack([dx, dy], 1), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(r[:, [5, 7]], r[:, 10:12] - np.stack([dvx, dvy], 1), rtol=0, atol=1e-12)
+    # estimate = prediction (gains 0): the measured CoM is the desired LIPM CoM plus the reported
+    # compensation, up to the joint servos' tracking error
+    r = _compensated_walk((0.0, 0.0, 0.0))[50:]
+    d, d_dot = r[:, 0], r[:, 2]
+    assert np.abs(d).max() > 5e-4  # the compensation is active in forward walking
+    assert np.abs(r[:, 8] - (r[:, 12] + d)).max() < 0.5 * np.abs(d).max()
+    central = (d[2:] - d[:-2]) / (2 * 0.01)
+    assert np.abs(d_dot[1:-1] - central).max() < 0.003  # m/s
+
+
+def test_landed_foot_is_reanchored_smoothly():
+    """A touchdown away from the commanded point: the IK moves the support foot from where the last
+    joint targets had it to where it landed over support_blend_cycles, not in one cycle."""
+    walk = NominalWalk(step_length=0.03)
+    b = NaoBulletBackend(BulletConfig())
+    try:
+        b.reset(walk.first_support, walk.initial_state, support_foot=walk.first_foot, swing_foot=walk.start_swing)
+        path = []
+        for k in range(100):
+            act = walk.action(k, b.lipm_state_support)
+            if k == 85:
+                act[4] = 0.01  # touch down at the end of this cycle, 15 cycles early: the foot lands short
+            b.step(act)
+            if k == 85:
+                start, delta = (np.array(v) for v in b._sup_blend)
+                landed = b.support_foot_position.copy()
+            elif k > 85:
+                path.append(np.array(b._feet_world[b.support_side]))
+    finally:
+        b.close()
+    n = BulletConfig().support_blend_cycles
+    assert np.linalg.norm(delta[:2]) > 0.005  # a real landing error
+    np.testing.assert_allclose(start + delta, landed, rtol=0, atol=1e-12)
+    share = [(pos - start) @ delta / (delta @ delta) for pos in path]
+    assert share[0] < 0.1  # smoothstep after one of ten cycles: 0.028
+    assert np.all(np.diff(share[:n]) > 0)
+    np.testing.assert_allclose(path[n - 1], landed, rtol=0, atol=1e-12)
 
 
 def _noisy_run(b, seed, cycles=60):

@@ -17,18 +17,21 @@ Per cycle the engine
 1. forms the estimated LIPM state ``x_hat = x_d + L (x_meas - x_d)`` per plane (``L`` is
    :attr:`BulletConfig.state_feedback`, default 0.1 on CoM and CoM velocity, 0 on the CoP;
    measured CoM, CoM velocity and CoP; the engine's own swing compensation is subtracted from
-   the measured CoM first), so pushes reach the planner's observation,
+   the measured CoM and CoM velocity first), so pushes reach the planner's observation,
 2. advances the desired state ``x_d(k+1) = A x_hat(k) + B u`` (exact LIPM discretisation of
    :mod:`nao_balance_env.lipm`). In the first cycle after a support switch (the "transfer
    cycle") the ZMP is instead held at its end value ``p + u dt`` for the whole cycle
    (``transfer_zmp="hold"``): with no double support the centre of pressure cannot sweep
    the gap between the feet as the ZMP-rate ramp would, it jumps to the new foot,
-3. re-plans the swing foot (:class:`~.swing.SwingTrajectory`) to the landing point,
+3. re-plans the swing foot (:class:`~.swing.SwingTrajectory`) to the landing point (after a
+   touchdown the IK moves the new support foot from where it was commanded to land to where it
+   landed over ``support_blend_cycles``),
 4. commands the CoM at the end of every physics substep: the LIPM solution from the estimate
    (the same one that ends at ``x_d(k+1)``), plus a critically damped blend that takes the
    commanded CoM smoothly from where it was to the estimate (``command_blend_rate``), plus the
    swing compensation (``swing_compensation``: the multibody ZMP error of the swinging leg,
-   cancelled by moving the CoM with the high-passed foot motion),
+   cancelled by moving the CoM with the high-passed foot motion, :attr:`NaoBulletBackend.
+   swing_compensation`),
 5. finds, for each substep, the torso position whose full-body CoM (FK of the model, legs from
    IK) equals that CoM at the constant height ``com_height`` (fixed-point iteration
    warm-started from the previous cycle at the cycle's end, the CoM offset interpolated
@@ -150,6 +153,7 @@ class _ScalarSwing(SwingTrajectory):
     def __init__(self, start, swing_height: float):
         self._tp = (None, (), None, ())
         super().__init__(start, swing_height)
+        self.sub = []
         self._p = tuple(self.pos.tolist())
 
     @property
@@ -211,18 +215,18 @@ class BulletConfig:
             (:data:`~.model.RIGID_UPPER_URDF_PATH`). The joints are commanded at every substep
             along the commanded CoM and swing foot (IK at each substep end). Measured on the
             2-core VM (timings vary by +-30 % from run to run), nominal 30 mm/step walk
-            (``benchmarks/bench_bullet_engine.py``): ``stepSimulation`` 0.31-0.41 ms per cycle;
-            :meth:`NaoBulletBackend.step` costs 1.55-1.66x that (about 0.19 ms of Python and
+            (``benchmarks/bench_bullet_engine.py``): ``stepSimulation`` 0.31-0.43 ms per cycle;
+            :meth:`NaoBulletBackend.step` costs 1.57-1.61x that (about 0.19 ms of Python and
             other PyBullet calls per cycle: sensing 50 us, posture and the substeps' IK 45 us,
-            commanded CoM and swing 45 us, motor commands 16 us), 15-18x real time per core.
-            60 s walks (``benchmarks/bench_bullet_walk.py``): ZMP (CoP) - reference RMS x/y
-            forward 5.9/6.8 mm, in place 5.0/6.5 mm, CoM RMS 0.80/0.16 and 0.08/0.16 mm, sole
-            tilt 0.02 deg, slide 0.02 mm/step. Push outcomes (16 torso pushes) as with the 1 kHz
-            references (10 substeps, Dantzig and PGS x 50) in 15 of 16 cases; the smallest
-            falling impulse per direction is 3-8 % above the 1 kHz reference's (one case lies
-            between the two thresholds). 6 substeps: the engine costs 1.38x the physics at
-            10.8x real time. 2 substeps (5 ms) fail the env's physics checks (the ball
-            pendulum loses > 1 % energy, the free-floating momentum test gets a 0.017 N s
+            commanded CoM and swing 45 us, motor commands 16 us), 14-19x real time per core
+            with the nominal plan. 60 s walks (``benchmarks/bench_bullet_walk.py``): ZMP (CoP)
+            - reference RMS x/y forward 6.5/6.8 mm, in place 5.1/6.5 mm, CoM RMS 0.61/0.16 and
+            0.08/0.16 mm, sole tilt 0.02 deg, slide 0.02 mm/step. Fall / no fall after 16
+            torso pushes as with the 1 kHz references (10 substeps, Dantzig and PGS x 50) in
+            16 of 16 cases; the smallest falling impulse per direction is within 1 % of the
+            1 kHz Dantzig reference's (2.21-2.48 N s). 6 substeps: the engine costs 1.42x the
+            physics at 10.1x real time. 2 substeps (5 ms) fail the env's physics checks (the
+            ball pendulum loses > 1 % energy, the free-floating momentum test gets a 0.017 N s
             spurious z impulse). The former limit of 1.25 ms belonged to the PGS solver: with
             30 iterations it does not converge on this chain (joint errors of 5-20 mrad at
             2.5-5 ms, the swing foot sags and strikes one cycle early); with the exact solver
@@ -250,8 +254,9 @@ class BulletConfig:
         landing_lead: cycles before the end of the step at which the swing sole reaches the
             ground (0: at the end of the touchdown cycle). By the shared timing convention
             (:mod:`nao_balance_env.backends.lipm`) the ZMP of the touchdown sample is still on
-            the old foot and moves to the new foot during the first cycle of the new step, so
-            the new foot need only be down at the end of the touchdown cycle.
+            the old foot and is on the new foot in the first cycle of the new step (held there
+            for the whole cycle with ``transfer_zmp="hold"``), so the new foot need only be down
+            at the end of the touchdown cycle.
         lift_delay: cycles at the start of a step during which the new swing foot (the old
             support foot) is held on the ground (0: it lifts at once, following its
             minimum-jerk profile). With ``transfer_zmp="hold"`` the load moves to the new foot
@@ -273,26 +278,30 @@ class BulletConfig:
             ZMP is held at the new value ``p + u dt`` for the whole cycle (the desired state
             and the commanded CoM follow that solution); ``"ramp"``: the ZMP-rate ramp of the
             thesis's model as in every other cycle. Measured (10 s walks, 30 mm/step and in
-            place): lateral ZMP (CoP) RMS 6.8 / 6.5 mm with "hold" against 17.5 / 16.6 mm with
-            "ramp", whose ramp passes through the gap between the feet: the CoP sits on the
-            new foot's inner edge for two cycles and then on its outer edge.
+            place): lateral ZMP (CoP) RMS 6.8 / 6.5 mm with "hold" against 17.6 / 17.5 mm with
+            "ramp", whose ramp passes through the gap between the feet: the CoP sits on the new
+            foot's inner edge for two cycles and then on its outer edge.
         command_blend_rate: natural frequency (rad/s) of the critically damped blend that
             moves the commanded CoM from its previous value to the new estimate (the
             estimate jumps by ``L`` times the measurement residual every cycle; commanding the
             jump at once would put an acceleration spike of ~ jump / dt^2 into every cycle).
         swing_compensation: gain ``beta`` (dimensionless) of the swing compensation
-            ``d = beta HP(p_left + p_right)`` added to the commanded CoM (per plane), where
-            ``HP`` is a second-order high-pass (cutoff :attr:`swing_compensation_cutoff`,
-            damping 0.7; it rejects the ramp of steady walking) of the sum of the commanded
-            foot positions (continuous across support switches; its second derivative is
-            the swing foot's acceleration). The swinging leg's horizontal acceleration
-            ``a`` moves the multibody ZMP by about ``kappa a`` (its mass is low, the
-            torso that balances its momentum high); the CoM acceleration that cancels it
-            is ``beta a`` with ``beta = kappa g / z``: a regression of the model's point-mass
-            ZMP on the swing acceleration gives ``kappa`` = 3.3 mm per m/s^2 (``beta`` 0.13);
-            measured best ``beta`` 0.09-0.10 (forward walk x ZMP RMS 14.3 mm without, 7.1 mm
-            with 0.09, 5.9 mm with 0.10 at a 2 rad/s cutoff; 6.1-8.2 mm for cutoffs of 1-6
-            rad/s). 0 disables it.
+            ``d = beta HP(u)`` added to the commanded CoM per plane, where ``HP`` is a
+            second-order high-pass (cutoff :attr:`swing_compensation_cutoff`, damping 0.7,
+            stepped exactly per substep) and ``u`` the sum of the commanded foot positions
+            (continuous across support switches; its second derivative is the swing foot's
+            acceleration), minus twice the commanded LIPM CoM in the sagittal plane so that
+            forward progression is no ramp for the filter (a ramp leaves a slow offset of the
+            CoM, which moves the CoP: +4 to +5 mm over the first steps). The swinging leg's
+            horizontal acceleration ``a`` moves the multibody ZMP by about ``kappa a`` (its mass
+            is low, the torso that balances its momentum high); the CoM acceleration that
+            cancels it is ``beta a`` with ``beta = kappa g / z``: a regression of the model's
+            point-mass ZMP on the swing acceleration gives ``kappa`` = 3.3 mm per m/s^2
+            (``beta`` 0.13); measured best ``beta`` 0.08-0.10 (10 s forward walk, x ZMP RMS
+            14.3 mm without, 6.5 mm with 0.1 at the 2 rad/s cutoff, 7.6 mm at 4 rad/s, 7.6 / 9.4
+            mm with ``beta`` 0.12 / 0.14). In the lateral plane the feet's sum is constant in
+            straight walking (twice the CoM would there add ``-2 beta`` times the CoM's large
+            lateral acceleration: lateral RMS 9.7 instead of 6.8 mm). 0 disables it.
         swing_compensation_cutoff: cutoff (rad/s) of the swing compensation's high-pass.
         support_blend_cycles: after a support switch the IK moves the new support foot from
             where it was commanded to land to where it was measured to land over this many
@@ -424,8 +433,8 @@ class NaoBulletBackend:
 
     Named quantities (world frame unless stated): :attr:`com`, :attr:`com_vel`, :attr:`zmp`,
     :attr:`support_side`, :attr:`support_foot_position`, :attr:`foot_poses`,
-    :attr:`lipm_state` (estimate, per plane), :attr:`desired_state`, :attr:`torso_pose`,
-    :attr:`fallen`, :attr:`time`.
+    :attr:`lipm_state` (estimate, per plane), :attr:`desired_state`, :attr:`swing_compensation`,
+    :attr:`torso_pose`, :attr:`fallen`, :attr:`time`.
     """
 
     def __init__(self, config: BulletConfig | None = None, gui: bool = False):
@@ -433,10 +442,8 @@ class NaoBulletBackend:
         self.gui = bool(gui)
         self.kin = Kinematics(upper_body_angles=HELD_UPPER_BODY_ANGLES)
         self.gains = preview_gains(dt=self.config.dt, com_height=self.config.com_height, gravity=self.config.gravity)
-        self._A = np.asarray(self.gains.A)
-        self._B = np.asarray(self.gains.B)
-        self._A_rows = tuple(tuple(float(v) for v in row) for row in self._A)
-        self._B_vec = tuple(float(v) for v in self._B)
+        self._A_rows = tuple(tuple(float(v) for v in row) for row in np.asarray(self.gains.A))
+        self._B_vec = tuple(float(v) for v in np.asarray(self.gains.B))
         try:
             self.client = p.connect(p.GUI if self.gui else p.DIRECT)
         except p.error as exc:  # e.g. a second GUI in one process
@@ -495,6 +502,13 @@ class NaoBulletBackend:
             herm.append((2 * f**3 - 3 * f**2 + 1, (f**3 - 2 * f**2 + f) * dt, -2 * f**3 + 3 * f**2, (f**3 - f**2) * dt))
         self._offset_hermite = tuple(herm)
         self._sub_times = tuple(i * h for i in range(1, ns))
+        wc = cfg.swing_compensation_cutoff
+        self._hp_coef = (wc * wc, 1.4 * wc)  # (w^2, 2 zeta w), damping zeta = 0.7
+        aug = np.zeros((3, 3))
+        aug[0, 1] = 1.0
+        aug[1, 0], aug[1, 1], aug[1, 2] = -wc * wc, -1.4 * wc, 1.0
+        e = scipy.linalg.expm(aug * h)  # exact step of (a, a') with the input held over a substep
+        self._hp_step = (float(e[0, 0]), float(e[0, 1]), float(e[1, 0]), float(e[1, 1]), float(e[0, 2]), float(e[1, 2]))
         self._vmax_h = tuple(float(v) * h for v in self._vmax)
         self._vmax_h_min = min(self._vmax_h)
 
@@ -544,8 +558,6 @@ class NaoBulletBackend:
             [model.joint(nm).effort for nm in LEG_JOINTS["left"] + LEG_JOINTS["right"]]
         )
         self._vmax = np.array([model.joint(nm).velocity for nm in LEG_JOINTS["left"] + LEG_JOINTS["right"]])
-        self._lower = np.concatenate([self.kin.legs["left"].lower, self.kin.legs["right"].lower])
-        self._upper = np.concatenate([self.kin.legs["left"].upper, self.kin.legs["right"].upper])
         masses = [p.getDynamicsInfo(rid, -1, physicsClientId=cid)[0]]
         for i in range(n):
             masses.append(p.getDynamicsInfo(rid, i, physicsClientId=cid)[0])
@@ -647,7 +659,6 @@ class NaoBulletBackend:
         self.time = 0.0
         self.step_index = 0
         self.cycle = 0
-        self.ik_clipped = 0
         self.fallen = False
         self._delay = deque(maxlen=cfg.sensor_delay + 1)
         self._push = None
@@ -672,8 +683,8 @@ class NaoBulletBackend:
                 positionGain=cfg.position_gain, velocityGain=cfg.velocity_gain, physicsClientId=cid,
             )
         self._q_cmd = tuple(q.tolist())
+        self._torso_cmd = tuple(torso.tolist())
         self._command(q, qd)
-        self._torso_cmd = torso
         self._transfer = False
         # commanded CoM without the swing compensation (end of the last cycle): (c, c_dot) per plane
         self._cmd_base = ((x[0, 0], x[0, 1]), (x[1, 0], x[1, 1]))
@@ -682,7 +693,7 @@ class NaoBulletBackend:
         self._offset_hist = (off, off, (0.0, 0.0, 0.0))
         # swing compensation: high-pass state (a, a_dot) per plane, at rest for the feet now
         wc = cfg.swing_compensation_cutoff
-        self._hp = [((sup[j] + sw[j]) / (wc * wc), 0.0) for j in (0, 1)]
+        self._hp = [((sup[0] + sw[0] - 2.0 * x[0, 0]) / (wc * wc), 0.0), ((sup[1] + sw[1]) / (wc * wc), 0.0)]
         self._comp = (0.0, 0.0, 0.0, 0.0)  # swing compensation (d_x, d_y, d_dot_x, d_dot_y) now
         self._sup_blend = None  # (commanded landing, measured landing) after a switch
         self._phase = 0  # cycles elapsed in the current step
@@ -786,15 +797,27 @@ class NaoBulletBackend:
         else:
             swing.advance(target, max(n_fly, 1) * dt, dt, self._sub_times)
             swing_pos, swing_sub, swing_vel = swing._p, swing.sub, swing._v
-        if self._sup_blend is not None:
-            landed_cmd, landed = self._sup_blend
-            f = min(1.0, (self._phase + 1) / cfg.support_blend_cycles)
-            sup = landed_cmd + (f * f * (3.0 - 2.0 * f)) * (landed - landed_cmd)
+        # the support foot the IK uses at each substep end: after a switch it moves from the
+        # commanded to the measured landing point (smoothstep over support_blend_cycles)
+        if self._sup_blend is None:
+            sup = tuple(self._support_pos.tolist())
+            sups = [sup] * ns
+            sup_vel = (0.0, 0.0)
+        else:
+            (l0, l1, l2), (g0, g1, g2) = self._sup_blend
+            nb = cfg.support_blend_cycles
+            sups = []
+            for i in range(1, ns + 1):
+                f = min(1.0, (self._phase + i / ns) / nb)
+                f = f * f * (3.0 - 2.0 * f)
+                sups.append((l0 + f * g0, l1 + f * g1, l2 + f * g2))
+            f = min(1.0, (self._phase + 1) / nb)
+            rate = 6.0 * f * (1.0 - f) / (nb * dt)  # d smoothstep / dt at the cycle end
+            sup_vel = (rate * g0, rate * g1)
             if f >= 1.0:
                 self._sup_blend = None
+            sup = sups[-1]
         self._feet_world[self.support_side] = sup
-        sup = tuple(sup.tolist())
-        sx, sy = sup[0], sup[1]
         # 4: commanded CoM at the substep ends: LIPM arc + blend to the estimate + swing compensation
         (bx, bvx), (by, bvy) = self._cmd_base
         ex, evx, ey, evy = bx - xc, bvx - xv, by - yc, bvy - yv
@@ -802,27 +825,27 @@ class NaoBulletBackend:
         cys = [r0 * yc + r1 * yv + r2 * yp + rb * uy + m0 * ey + m1 * evy for r0, r1, r2, rb, m0, m1 in self._sub_rows]
         m00, m01, m10, m11 = self._blend_end
         bx, by = dcx + m00 * ex + m01 * evx, dcy + m00 * ey + m01 * evy
-        self._cmd_base = ((bx, dvx + m10 * ex + m11 * evx), (by, dvy + m10 * ey + m11 * evy))
+        bvx, bvy = dvx + m10 * ex + m11 * evx, dvy + m10 * ey + m11 * evy
+        self._cmd_base = ((bx, bvx), (by, bvy))
         cxs.append(bx)
         cys.append(by)
         beta = cfg.swing_compensation
         if beta:
-            wc = cfg.swing_compensation_cutoff
-            w2, zw = wc * wc, 1.4 * wc  # damping 0.7
+            p00, p01, p10, p11, q0, q1 = self._hp_step
+            w2, zw = self._hp_coef
             comp = []
-            for j, cs, s0 in ((0, cxs, sx), (1, cys, sy)):
+            for j, cs, cv, k2 in ((0, cxs, bvx, 2.0), (1, cys, bvy, 0.0)):
                 a, ad = self._hp[j]
-                us = [s0 + q[j] for q in swing_sub]
-                us.append(s0 + swing_pos[j])
-                for i, u in enumerate(us):
-                    # y = HP(u) = u - 2 zeta w a' - w^2 a with a'' = y (semi-implicit Euler per substep)
-                    ad += h * (u - zw * ad - w2 * a)
-                    a += h * ad
+                for i, (sp, sw) in enumerate(zip(sups, [*swing_sub, swing_pos], strict=True)):
+                    # y = HP(u): a'' = u - 2 zeta w a' - w^2 a, y = a''; u = the sum of the feet, minus
+                    # twice the commanded CoM in the sagittal plane (no ramp while walking forward)
+                    u = sp[j] + sw[j] - k2 * cs[i]
+                    a, ad = p00 * a + p01 * ad + q0 * u, p10 * a + p11 * ad + q1 * u
                     y = u - zw * ad - w2 * a
                     cs[i] += beta * y
                 self._hp[j] = (a, ad)
-                # d_dot = beta y_dot, y_dot = u_dot - 2 zeta w y - w^2 a' (u_dot: swing velocity)
-                comp.append((beta * y, beta * (swing_vel[j] - zw * y - w2 * ad)))
+                # d_dot = beta y_dot, y_dot = u_dot - 2 zeta w y - w^2 a' (u_dot: the feet's velocity)
+                comp.append((beta * y, beta * (swing_vel[j] + sup_vel[j] - k2 * cv - zw * y - w2 * ad)))
             self._comp = (comp[0][0], comp[1][0], comp[0][1], comp[1][1])
         # 5: posture at the cycle end (full-body CoM iteration), then at the substep ends
         swing_is_left = self.support_side == RIGHT
@@ -830,6 +853,7 @@ class NaoBulletBackend:
         zc = cfg.com_height
         com = (cxs[-1], cys[-1], zc)
         torso, q = self._solve_posture(com, feet, cfg.com_iterations)
+        self._torso_cmd = torso
         o1 = (com[0] - torso[0], com[1] - torso[1], com[2] - torso[2])
         o0, om1, do0 = self._offset_hist
         do1 = ((1.5 * o1[0] - 2.0 * o0[0] + 0.5 * om1[0]) / dt, (1.5 * o1[1] - 2.0 * o0[1] + 0.5 * om1[1]) / dt,
@@ -837,7 +861,6 @@ class NaoBulletBackend:
         self._offset_hist = (o1, o0, do1)
         kin = self.kin
         ik, kl, kr = kin._leg_ik_flat, kin._flat["left"], kin._flat["right"]
-        spx, spy, spz = sup
         # joint path at the substep ends (HipYawPitch is 0 on both legs in the flat-foot IK, so the
         # two joints driven by one motor on the robot stay equal)
         path = [self._q_cmd]
@@ -846,6 +869,7 @@ class NaoBulletBackend:
             ty = cys[i] - (h00 * o0[1] + h10 * do0[1] + h01 * o1[1] + h11 * do1[1])
             tz = zc - (h00 * o0[2] + h10 * do0[2] + h01 * o1[2] + h11 * do1[2])
             wx, wy, wz = swing_sub[i]
+            spx, spy, spz = sups[i]
             if swing_is_left:
                 path.append(ik(kl, wx - tx, wy - ty, wz - tz) + ik(kr, spx - tx, spy - ty, spz - tz))
             else:
@@ -876,7 +900,6 @@ class NaoBulletBackend:
             )
             p.stepSimulation(physicsClientId=cid)
         self._q_cmd = tuple(path[-1])
-        self._torso_cmd = torso
         self._phase += 1
         self.time += dt
         self.cycle += 1
@@ -915,21 +938,23 @@ class NaoBulletBackend:
         """Touchdown: the swing foot becomes the support foot (at its measured landing point).
 
         The old support foot starts its swing from where the IK last held it; the IK moves the
-        new support foot from the commanded to the measured landing point over
+        new support foot from where the last joint targets put it (the commanded landing point,
+        unless a joint speed limit cut the motion short) to the measured landing point over
         ``support_blend_cycles``; the next cycle is a transfer cycle (``transfer_zmp``).
         """
         new = -self.support_side
         landed = self.foot_poses[new][1].copy()
         landed[2] = 0.0
-        landed_cmd = self._swing.pos.copy()
-        landed_cmd[2] = 0.0
+        # where the last joint targets put the foot (the swing target unless a joint speed was clipped)
+        q = self._q_cmd[:6] if new == LEFT else self._q_cmd[6:]
+        landed_cmd = np.asarray(self._torso_cmd) + self.kin.leg_fk(_SIDE_NAME[new], np.array(q))[1]
         old_pos = np.array(self._feet_world[self.support_side], dtype=float)
         self.support_side = new
         self._support_pos = landed
         self._feet_world[new] = landed
         self._feet_world[-new] = old_pos
         self._swing = _ScalarSwing(old_pos, self.config.swing_height)
-        self._sup_blend = (landed_cmd, landed)
+        self._sup_blend = (tuple(landed_cmd.tolist()), tuple((landed - landed_cmd).tolist()))
         self._transfer = self.config.transfer_zmp == "hold"
         self.step_index += 1
         self._phase = 0
