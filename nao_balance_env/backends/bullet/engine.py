@@ -285,6 +285,8 @@ class BulletConfig:
             moves the commanded CoM from its previous value to the new estimate (the
             estimate jumps by ``L`` times the measurement residual every cycle; commanding the
             jump at once would put an acceleration spike of ~ jump / dt^2 into every cycle).
+            Measured (10 s walks, ZMP RMS x / y forward): 5, 10, 20, 40, 80 rad/s give 7.0 / 8.5,
+            6.7 / 7.6, 6.5 / 6.8, 6.5 / 6.3, 7.0 / 6.4 mm.
         swing_compensation: gain ``beta`` (dimensionless) of the swing compensation
             ``d = beta HP(u)`` added to the commanded CoM per plane, where ``HP`` is a
             second-order high-pass (cutoff :attr:`swing_compensation_cutoff`, damping 0.7,
