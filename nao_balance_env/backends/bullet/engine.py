@@ -446,6 +446,7 @@ class NaoBulletBackend:
         self.gains = preview_gains(dt=self.config.dt, com_height=self.config.com_height, gravity=self.config.gravity)
         self._A_rows = tuple(tuple(float(v) for v in row) for row in np.asarray(self.gains.A))
         self._B_vec = tuple(float(v) for v in np.asarray(self.gains.B))
+        self._make_substep_tables()  # depends on the config only: once, not at every reset
         try:
             self.client = p.connect(p.GUI if self.gui else p.DIRECT)
         except p.error as exc:  # e.g. a second GUI in one process
@@ -483,8 +484,8 @@ class NaoBulletBackend:
         For the ends ``t_i = i h`` of substeps ``i = 1 .. ns - 1`` (``h = dt / ns``): the LIPM
         CoM row ``c(t_i) = a . (c, c_dot, p) + b u`` (exact discretisation over ``t_i``), the
         critically damped blend's transition ``(e, e_dot)(t_i) = E_i (e, e_dot)(0)`` (also at
-        ``t_ns = dt``) and the cubic Hermite weights of the CoM offset; the swing samples'
-        times. The substep ends share the cycle's formulas, so the last one equals the cycle's
+        ``t_ns = dt``), the cubic Hermite weights of the CoM offset, the swing samples' times and
+        the exact substep step of the swing compensation's high-pass. The substep ends share the cycle's formulas, so the last one equals the cycle's
         end state.
         """
         cfg = self.config
@@ -511,8 +512,6 @@ class NaoBulletBackend:
         aug[1, 0], aug[1, 1], aug[1, 2] = -wc * wc, -1.4 * wc, 1.0
         e = scipy.linalg.expm(aug * h)  # exact step of (a, a') with the input held over a substep
         self._hp_step = (float(e[0, 0]), float(e[0, 1]), float(e[1, 0]), float(e[1, 1]), float(e[0, 2]), float(e[1, 2]))
-        self._vmax_h = tuple(float(v) * h for v in self._vmax)
-        self._vmax_h_min = min(self._vmax_h)
 
     def _build_world(self) -> None:
         cid = self.client
@@ -583,7 +582,9 @@ class NaoBulletBackend:
         self._forces = self._effort.tolist()
         self._kp = [cfg.position_gain] * n_leg
         self._kd = [cfg.velocity_gain] * n_leg
-        self._make_substep_tables()
+        h = cfg.physics_dt  # joint speed limits per physics substep (rad)
+        self._vmax_h = tuple(float(v) * h for v in self._vmax)
+        self._vmax_h_min = min(self._vmax_h)
         self._masses = np.array(masses)
         self._mass = float(self._masses.sum())
         dyn = p.getDynamicsInfo(rid, -1, physicsClientId=cid)

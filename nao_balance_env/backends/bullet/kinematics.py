@@ -359,7 +359,7 @@ class Kinematics:
 
         One point for the rigid upper body (torso, head and arms at their held angles) and one
         per leg link (its CoM); the masses sum to :attr:`total_mass`. Same scalar math as
-        :meth:`com_from_legs_flat` (the walking engine's multibody-ZMP prediction).
+        :meth:`com_from_legs_flat` (for the point-mass multibody ZMP of a commanded motion).
         """
         m_up = self.total_mass - sum(self._leg_masses_t["left"]) - sum(self._leg_masses_t["right"])
         ux, uy, uz = self._upper_moment
