@@ -222,18 +222,22 @@ class LipmBatch:
 
     def step_clipped(self, act: ClippedAction) -> LipmStep:
         """Advance one cycle with actions already clipped by :meth:`GaitTracker.clip`."""
-        c = self.config
         k = self.cycle
         force = self._forces[:, k] if k < self._horizon else np.zeros((self.n, 2))
+        err = self._errors[:, k + 1] if k + 1 < self._horizon else np.zeros((self.n, 2, 3))
+        self.cycle = k + 1
+        return self._advance(act, force, err)
+
+    def _advance(self, act: ClippedAction, force: np.ndarray, err: np.ndarray) -> LipmStep:
+        """The dynamics and the fall check of one cycle, given this cycle's mean push force
+        ``(n, 2)`` (N) and the state error ``(n, 2, 3)`` scheduled for the next one."""
+        c = self.config
         x = step_state(self.gains, self.x, act.u, force / c.mass)
         p_cmd = x[:, :, 2].copy()
-        k += 1
-        err = self._errors[:, k] if k < self._horizon else np.zeros((self.n, 2, 3))
         foot = self.gait.foot.copy()
         produced = p_cmd - foot
         x = x + err
         self.x = x
-        self.cycle = k
         zmp = produced if self.zmp_check == "controlled" else x[:, :, 2] - foot
         margin = polygon_margin(zmp, c.polygon_x, c.polygon_y)
         td = self.gait.advance(act, p_cmd)

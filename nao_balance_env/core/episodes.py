@@ -58,6 +58,8 @@ class EpisodeFormatError(ValueError):
 
 def _is_real(value) -> bool:
     """A real number (Python or numpy), not a bool, string or complex."""
+    if type(value) is float or type(value) is int:  # the common case, without the slower ABC check
+        return True
     return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
 
 
@@ -354,6 +356,18 @@ class EpisodeSpec:
             last = max(last, _ceil_cycles(b.time / dt))
         return last
 
+    def first_cycle(self, dt: float) -> int:
+        """First control cycle whose disturbance row can be nonzero (0 if it starts at once; a
+        large number if undisturbed): the rows before it are exact zeros."""
+        first = math.inf
+        for e in self.state_errors:
+            first = min(first, e.cycle)
+        for g in self.gaussian_errors:
+            first = min(first, g.start_cycle)
+        for p in self.pushes:
+            first = min(first, math.floor(p.start / dt - 1.0))  # the margin of the force schedule
+        return int(min(max(0, first), _FAR_CYCLE)) if math.isfinite(first) else _FAR_CYCLE
+
     def state_error_schedule(self, n_cycles: int, start: int = 0) -> np.ndarray:
         """(n_cycles, 2, 3) additive state errors of cycles ``start .. start + n_cycles - 1``
         (zeros where undisturbed); cost and memory grow with ``n_cycles``, not with event times."""
@@ -556,6 +570,16 @@ class DisturbanceSchedule:
             _add_state_errors(spec, errors[i], k, self._cursors[i])
             _add_forces(spec, forces[i], self.dt, k)
         self._start, self._errors, self._forces = k, errors, forces
+
+    def block_from(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """``(errors, forces)`` of cycles ``k .. k + block - 1``: arrays ``(n, block, 2, 3)`` and
+        ``(n, block, 2)`` (rows past :attr:`horizon` are zeros)."""
+        k = int(k)
+        if k < 0:
+            raise IndexError(f"cycle {k} is negative")
+        if self._errors is None or self._start != k:
+            self._load(k)
+        return self._errors, self._forces
 
     def rows(self, name: str, k: int) -> np.ndarray:
         """Rows of cycle ``k`` of the ``"_errors"`` or ``"_forces"`` block, loading it if needed."""

@@ -142,6 +142,21 @@ class GaitTracker:
         self.p_cmd = self.foot.copy()
         self.step_index = np.zeros(n, dtype=np.int64)
 
+    def reset_where(self, mask) -> None:
+        """Start the episodes where ``mask`` (n,) is true afresh, as :meth:`reset` would (support
+        foot at 0); the others keep their state (the autoreset of a vector env)."""
+        mask = np.asarray(mask, dtype=bool)
+        if mask.shape != (self.n,):
+            raise ValueError(f"mask must have shape ({self.n},), got {mask.shape}")
+        c = self.config
+        self.side[mask] = c.initial_side
+        self.foot[mask] = 0.0
+        self.elapsed[mask] = 0
+        self.remaining[mask] = c.step_cycles
+        self.landing[mask] = self._nominal[c.initial_side]
+        self.p_cmd[mask] = 0.0
+        self.step_index[mask] = 0
+
     def nominal_landing(self) -> np.ndarray:
         """(n, 2) nominal landing of the current step, support-foot frame (m)."""
         return self.by_side(self._nominal, self.side).copy()

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["ACTION_NAMES", "observation_names", "ObsIndex"]
+__all__ = ["ACTION_NAMES", "action_bounds", "observation_names", "ObsIndex"]
 
 ACTION_NAMES: tuple[str, ...] = ("zmp_rate_x", "zmp_rate_y", "landing_x", "landing_y", "step_remaining")
 """Names of the action entries, in order."""
@@ -120,3 +120,17 @@ class ObsIndex:
         self.step_remaining_max = pos["step_remaining_max"]
         self.polygon_min = np.array([pos["polygon_min_x"], pos["polygon_min_y"]])
         self.polygon_max = np.array([pos["polygon_max_x"], pos["polygon_max_y"]])
+
+
+def action_bounds(config) -> tuple[np.ndarray, np.ndarray]:
+    """Static bounds ``(low, high)`` (float32) of the action space shared by every backend.
+
+    ZMP rates within ``+-zmp_rate_limit`` (m/s), landings within the widest step limits (m),
+    remaining step time in ``[dt, step_duration_max]`` (s); the side-dependent limits (no
+    crossing) are enforced by clipping in the backend.
+    """
+    c = config
+    lat = c.foot_separation + c.step_limit_lateral
+    low = np.array([-c.zmp_rate_limit, -c.zmp_rate_limit, -c.step_limit_sagittal, -lat, c.dt], np.float32)
+    high = np.array([c.zmp_rate_limit, c.zmp_rate_limit, c.step_limit_sagittal, lat, c.step_duration_max], np.float32)
+    return low, high

@@ -20,6 +20,7 @@ drawn by :func:`sample_model_variation` after the disturbance (multibody backend
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
@@ -28,7 +29,14 @@ from nao_balance_env.core.config import BalanceConfig
 from nao_balance_env.core.episodes import EpisodeSpec, GaussianStateErrors, ModelVariation, Push
 from nao_balance_env.disturbances.registry import MODEL_KEY, SAMPLER_REGISTRY, register_sampler
 
-__all__ = ["DISTURBANCES", "MODEL_RANGES", "register_sampler", "sample_episode", "sample_model_variation"]
+__all__ = [
+    "DISTURBANCES",
+    "MODEL_RANGES",
+    "episode_sampler",
+    "register_sampler",
+    "sample_episode",
+    "sample_model_variation",
+]
 
 DISTURBANCES = SAMPLER_REGISTRY.names
 """Registered sampler names, in registration order (a live, read-only sequence)."""
@@ -44,13 +52,25 @@ def sample_episode(kind: str, rng: np.random.Generator, config: BalanceConfig, *
         ValueError: unknown sampler (the message lists the known ones) or unknown parameter (the
             message lists the accepted ones); raised before anything is drawn.
     """
+    return episode_sampler(kind, config, **params)(rng)
+
+
+def episode_sampler(kind: str, config: BalanceConfig, **params) -> Callable[[np.random.Generator], EpisodeSpec]:
+    """``draw(rng)``: :func:`sample_episode` with its arguments checked once (a vector env draws
+    thousands of episodes a second with it). Raises as :func:`sample_episode`."""
     entry = SAMPLER_REGISTRY.get(kind)
     entry.check(params)
+    params = dict(params)
     model = params.pop(MODEL_KEY, None)
-    spec = entry.draw(rng, config, **params)
-    if model:
-        spec = replace(spec, model=sample_model_variation(rng, model))
-    return spec
+    draw = entry.draw
+
+    def sample(rng: np.random.Generator) -> EpisodeSpec:
+        spec = draw(rng, config, **params)
+        if model:
+            spec = replace(spec, model=sample_model_variation(rng, model))
+        return spec
+
+    return sample
 
 
 MODEL_RANGES = {
@@ -77,10 +97,13 @@ def sample_model_variation(rng: np.random.Generator, ranges=True) -> ModelVariat
     return ModelVariation(**values, noise_seed=int(rng.integers(0, 2**31 - 1)))
 
 
+_UNDISTURBED = EpisodeSpec()
+
+
 @register_sampler("none")
 def _none(rng: np.random.Generator, config: BalanceConfig) -> EpisodeSpec:
-    """No disturbance; draws nothing."""
-    return EpisodeSpec()
+    """No disturbance; draws nothing (one shared spec: specs are immutable)."""
+    return _UNDISTURBED
 
 
 @register_sampler("random-push")

@@ -34,6 +34,9 @@ defaults are the text's words and the suites' version 1):
   starting uniformly in [2.0, 2.5) s (one stride, every gait phase), force magnitude uniform in
   [0, 30] N; forward/backward (resp. left/right) with equal probability, or a uniformly random
   horizontal direction. Evaluated over 5 s.
+* ``push-random-mid`` (v1) — ``push-random`` with force magnitudes uniform in [10, 25] N
+  (1-2.5 N s): a third of ``push-random`` lies below 1 N s (almost every planner survives) and a
+  third above 2 N s (almost none does), so this range is where planners (and residuals) differ.
 * ``ball-sagittal`` / ``ball-lateral`` (v1) — the thesis's real experiment (Sec. 5.2) in
   simulation, 10 hits by default: a 460 g, 200 mm ball on a string released 450 mm above its
   lowest point (2.03 J), hitting the front of the robot (travelling backward) at 255 mm, or its
@@ -110,6 +113,7 @@ def _protocol(ctx: SuiteContext, remaining_at_disturbance, zmp_check) -> tuple[i
 
 
 _PUSH_START_S, _PUSH_DURATION_S, _PUSH_FORCE_N = (2.0, 2.5), 0.1, (0.0, 30.0)
+_PUSH_FORCE_MID_N = (10.0, 25.0)
 _BALL_TIME_S = (2.5, 3.0)
 
 
@@ -222,13 +226,13 @@ def _thesis_random(
     return specs, {"sigma": sigma, **recorded}
 
 
-def _push_suite(ctx: SuiteContext, draw_angle) -> tuple[tuple[EpisodeSpec, ...], dict]:
+def _push_suite(ctx: SuiteContext, draw_angle, force_n=_PUSH_FORCE_N) -> tuple[tuple[EpisodeSpec, ...], dict]:
     """One push per episode; per episode the draws are start, magnitude, then ``draw_angle(rng)``."""
     rng = ctx.rng()
     specs = []
     for i in range(ctx.episodes):
         start = float(rng.uniform(*_PUSH_START_S))
-        magnitude = float(rng.uniform(*_PUSH_FORCE_N))
+        magnitude = float(rng.uniform(*force_n))
         angle = draw_angle(rng)
         force = (magnitude * math.cos(angle), magnitude * math.sin(angle))
         specs.append(
@@ -314,3 +318,10 @@ def _push_frontier_grid(ctx: SuiteContext):
             EpisodeSpec(pushes=(push,), duration=5.0, label=f"grid {impulse:g} N s {angle} deg {onset} s #{i}")
         )
     return tuple(specs), {}
+
+
+# registered last: each suite's random stream is keyed by its registration position
+@register_suite("push-random-mid", version=1, episodes=100, duration_s=5.0)
+def _push_random_mid(ctx: SuiteContext):
+    """Pushes in a uniformly random direction of 10-25 N (1-2.5 N s): where the planners differ."""
+    return _push_suite(ctx, lambda rng: float(rng.uniform(-math.pi, math.pi)), _PUSH_FORCE_MID_N)

@@ -28,26 +28,20 @@ from nao_balance_env.backends.base import Backend, BackendStep
 from nao_balance_env.core.config import BalanceConfig
 from nao_balance_env.core.episodes import EpisodeFormatError, EpisodeSpec
 from nao_balance_env.core.gait_tracker import validate_actions
-from nao_balance_env.core.layout import ACTION_NAMES
+from nao_balance_env.core.layout import ACTION_NAMES, action_bounds
 from nao_balance_env.disturbances.registry import SAMPLER_REGISTRY
 from nao_balance_env.disturbances.samplers import DISTURBANCES, sample_episode
 from nao_balance_env.envs.rewards import DEFAULT_REWARD_WEIGHTS, reward_terms, reward_weights
 
-__all__ = ["BalanceEnv", "DEFAULT_REWARD_WEIGHTS", "as_episode", "action_bounds", "make_config"]
-
-
-def action_bounds(config: BalanceConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Static bounds ``(low, high)`` (float32) of the action space shared by every backend.
-
-    ZMP rates within ``+-zmp_rate_limit`` (m/s), landings within the widest step limits (m),
-    remaining step time in ``[dt, step_duration_max]`` (s); the side-dependent limits (no
-    crossing) are enforced by clipping in the backend.
-    """
-    c = config
-    lat = c.foot_separation + c.step_limit_lateral
-    low = np.array([-c.zmp_rate_limit, -c.zmp_rate_limit, -c.step_limit_sagittal, -lat, c.dt], np.float32)
-    high = np.array([c.zmp_rate_limit, c.zmp_rate_limit, c.step_limit_sagittal, lat, c.step_duration_max], np.float32)
-    return low, high
+__all__ = [
+    "BalanceEnv",
+    "DEFAULT_REWARD_WEIGHTS",
+    "TaskSetup",
+    "as_episode",
+    "action_bounds",
+    "make_config",
+    "task_setup",
+]
 
 
 def as_episode(value) -> EpisodeSpec:
@@ -110,6 +104,36 @@ def check_same_past(old: EpisodeSpec, new: EpisodeSpec, time: float, dt: float) 
         )
 
 
+@dataclass(frozen=True)
+class TaskSetup:
+    """What an env's keyword arguments fix before any backend exists (:func:`task_setup`)."""
+
+    config: BalanceConfig
+    disturbance: str
+    params: dict
+    reward_weights: dict[str, float]
+    action_names: tuple
+    action_space: gym.spaces.Box
+
+
+def task_setup(
+    config, config_overrides, disturbance, disturbance_params, reward_weights_, default_config=None
+) -> TaskSetup:
+    """Check and resolve the task's keyword arguments (the single and the vector env share it):
+    the config with its overrides, the episode sampler and its parameters, the reward weights,
+    the action space. Every bad argument is an error naming it."""
+    if default_config and config is None:
+        config_overrides = {**default_config, **config_overrides}
+    config = make_config(config, config_overrides)
+    if disturbance not in DISTURBANCES:
+        raise ValueError(f"unknown disturbance sampler {disturbance!r}; known: {list(DISTURBANCES)}")
+    params = dict(disturbance_params or {})
+    SAMPLER_REGISTRY.get(disturbance).check(params)
+    low, high = action_bounds(config)
+    space = gym.spaces.Box(low=low, high=high, dtype=np.float32)
+    return TaskSetup(config, disturbance, params, reward_weights(reward_weights_), ACTION_NAMES, space)
+
+
 class BalanceEnv(gym.Env):
     """The task template over a :class:`~nao_balance_env.backends.base.Backend` (see module doc).
 
@@ -121,18 +145,11 @@ class BalanceEnv(gym.Env):
     backend: Backend
 
     def _setup(self, config, config_overrides, disturbance, disturbance_params, reward_weights_, default_config=None):
-        if default_config and config is None:
-            config_overrides = {**default_config, **config_overrides}
-        self.config = make_config(config, config_overrides)
-        if disturbance not in DISTURBANCES:
-            raise ValueError(f"unknown disturbance sampler {disturbance!r}; known: {list(DISTURBANCES)}")
-        self.disturbance = disturbance
-        self.disturbance_params = dict(disturbance_params or {})
-        SAMPLER_REGISTRY.get(disturbance).check(self.disturbance_params)
-        self.reward_weights = reward_weights(reward_weights_)
-        self.action_names = ACTION_NAMES
-        low, high = action_bounds(self.config)
-        self.action_space = gym.spaces.Box(low=low, high=high, dtype=np.float32)
+        task = task_setup(config, config_overrides, disturbance, disturbance_params, reward_weights_, default_config)
+        self.config, self.disturbance, self.disturbance_params = task.config, task.disturbance, task.params
+        self.reward_weights = task.reward_weights
+        self.action_names = task.action_names
+        self.action_space = task.action_space
         self.episode: EpisodeSpec | None = None
         self._ended = False
         self._resets = 0  # snapshots are valid within one episode

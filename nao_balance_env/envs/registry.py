@@ -9,7 +9,16 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-__all__ = ["LIPM_ENV_ID", "BULLET_ENV_ID", "ENV_IDS", "BACKENDS", "ENTRY_POINTS", "env_id", "register"]
+__all__ = [
+    "LIPM_ENV_ID",
+    "BULLET_ENV_ID",
+    "ENV_IDS",
+    "BACKENDS",
+    "ENTRY_POINTS",
+    "VECTOR_ENTRY_POINTS",
+    "env_id",
+    "register",
+]
 
 LIPM_ENV_ID = "NaoBalanceLIPM-v0"
 """Gymnasium id of the thesis's point-mass robot."""
@@ -27,6 +36,12 @@ ENTRY_POINTS: dict[str, str] = {
 }
 """Gymnasium id -> ``module:Class`` of the env."""
 
+VECTOR_ENTRY_POINTS: dict[str, str] = {
+    LIPM_ENV_ID: "nao_balance_env.envs.lipm_vector_env:NaoBalanceLIPMVectorEnv",
+}
+"""Gymnasium id -> ``module:Class`` of its native vector env (``gym.make_vec(...,
+vectorization_mode="vector_entry_point")``); ids not listed vectorise with Gymnasium's own."""
+
 MAX_EPISODE_STEPS = 1000
 """Default ``TimeLimit`` of both ids (10 s at 10 ms per step)."""
 
@@ -43,4 +58,9 @@ def register() -> None:
     """Register every id of :data:`ENTRY_POINTS` with Gymnasium (once)."""
     for gym_id, entry_point in ENTRY_POINTS.items():
         if gym_id not in gym.registry:
-            gym.register(id=gym_id, entry_point=entry_point, max_episode_steps=MAX_EPISODE_STEPS)
+            gym.register(
+                id=gym_id,
+                entry_point=entry_point,
+                vector_entry_point=VECTOR_ENTRY_POINTS.get(gym_id),
+                max_episode_steps=MAX_EPISODE_STEPS,
+            )

@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from nao_balance_env.backends.base import BackendStep
 from nao_balance_env.core.config import BalanceConfig
 
-__all__ = ["DEFAULT_REWARD_WEIGHTS", "reward_weights", "reward_terms"]
+__all__ = ["DEFAULT_REWARD_WEIGHTS", "reward_weights", "reward_terms", "batch_reward_terms"]
 
 DEFAULT_REWARD_WEIGHTS: dict[str, float] = {
     "alive": 1.0,
@@ -42,18 +44,50 @@ def reward_weights(overrides: dict[str, float] | None) -> dict[str, float]:
 
 def reward_terms(weights: dict[str, float], config: BalanceConfig, step: BackendStep) -> tuple[float, dict]:
     """The reward of one cycle and its terms (their sum is the reward)."""
+    reward, terms = batch_reward_terms(
+        weights,
+        config,
+        u=np.asarray(step.u, dtype=float)[None, :],
+        landing=np.asarray(step.landing, dtype=float)[None, :],
+        nominal=np.asarray(step.nominal_landing, dtype=float)[None, :],
+        planned_duration=np.array([step.planned_duration], dtype=float),
+        margin=np.array([step.model_margin], dtype=float),
+        terminated=np.array([step.terminated]),
+    )
+    return float(reward[0]), {name: float(v[0]) for name, v in terms.items()}
+
+
+def batch_reward_terms(
+    weights: dict[str, float],
+    config: BalanceConfig,
+    u: np.ndarray,
+    landing: np.ndarray,
+    nominal: np.ndarray,
+    planned_duration: np.ndarray,
+    margin: np.ndarray,
+    terminated: np.ndarray,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The rewards ``(n,)`` of one cycle of ``n`` episodes and their terms (arrays; their sum is
+    the reward). The single env calls this with ``n = 1``, so both give the same floats.
+
+    Args:
+        u: (n, 2) applied ZMP rate (m/s).
+        landing, nominal: (n, 2) planned and nominal landing (m, support frame).
+        planned_duration: (n,) planned duration of the current step (s).
+        margin: (n,) margin of the judged ZMP to the planners' polygon (m; NaN: not defined).
+        terminated: (n,) the cycle ended the episode.
+    """
     c = config
     w = weights
     half = min(c.polygon_x[1] - c.polygon_x[0], c.polygon_y[1] - c.polygon_y[0]) / 2.0
-    margin = 0.0 if math.isnan(step.model_margin) else step.model_margin
-    ux, uy = float(step.u[0]), float(step.u[1])
-    landing, nominal = step.landing, step.nominal_landing
-    dm = math.hypot(float(landing[0]) - float(nominal[0]), float(landing[1]) - float(nominal[1]))
+    margin = np.where(np.isnan(margin), 0.0, margin)
+    dm = np.hypot(landing[:, 0] - nominal[:, 0], landing[:, 1] - nominal[:, 1])
     terms = {
-        "alive": 0.0 if step.terminated else w["alive"],
-        "zmp_margin": w["zmp_margin"] * min(max(margin / half, -1.0), 1.0),
-        "effort": -w["effort"] * (ux * ux + uy * uy),
+        "alive": np.where(terminated, 0.0, w["alive"]),
+        "zmp_margin": w["zmp_margin"] * np.clip(margin / half, -1.0, 1.0),
+        "effort": -w["effort"] * (u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1]),
         "step_change": -w["step_change"] * dm / c.step_limit_sagittal,
-        "timing_change": -w["timing_change"] * abs(step.planned_duration - c.step_duration) / c.step_duration,
+        "timing_change": -w["timing_change"] * np.abs(planned_duration - c.step_duration) / c.step_duration,
     }
-    return float(sum(terms.values())), terms
+    total = terms["alive"] + terms["zmp_margin"] + terms["effort"] + terms["step_change"] + terms["timing_change"]
+    return total, terms

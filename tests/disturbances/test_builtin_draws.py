@@ -133,6 +133,16 @@ def test_push_suites_draw_within_their_ranges_and_directions():
     assert len(set(starts.values())) == 3
 
 
+def test_push_random_mid_draws_only_where_the_planners_differ():
+    pushes = [s.pushes[0] for s in make_suite("push-random-mid", seed=4, episodes=300).specs]
+    magnitudes = [math.hypot(*p.force) for p in pushes]
+    assert all(2.0 <= p.start < 2.5 and p.duration == 0.1 for p in pushes)
+    assert min(magnitudes) >= 10.0 - 1e-9 and max(magnitudes) <= 25.0 + 1e-9
+    assert max(magnitudes) - min(magnitudes) > 14.0  # the whole range, not a corner of it
+    # its stream is its own: not push-random's episodes restricted
+    assert pushes[0].start != make_suite("push-random", seed=4, episodes=1).specs[0].pushes[0].start
+
+
 def test_thesis_random_depends_on_sigma_and_seed_only():
     a = make_suite("thesis-random", seed=2, episodes=3, sigma=0.004)
     assert a.specs == make_suite("thesis-random", seed=2, episodes=3, sigma=0.004, dt=0.01).specs
