@@ -160,8 +160,24 @@ def _parser() -> argparse.ArgumentParser:
     tr.add_argument("--base", default="thesis", help="base controller")
     tr.add_argument("--backend", default="lipm", choices=BACKENDS, help="bullet: NaoBalance-v0, lipm: point mass")
     tr.add_argument("--algo", default="ppo", choices=list(ALGOS), help="SB3 algorithm")
-    tr.add_argument("--timesteps", type=int, default=100_000, help="environment steps")
-    tr.add_argument("--envs", type=int, default=2, help="SubprocVecEnv workers")
+    tr.add_argument(
+        "--timesteps", type=int, default=None, help="environment steps (None: 6000000 on lipm, 200000 on bullet)"
+    )
+    tr.add_argument(
+        "--envs",
+        type=int,
+        default=None,
+        help="episodes stepped together: lipm, one native vector env (None: 64); bullet, worker processes (None: 2)",
+    )
+    tr.add_argument(
+        "--validate-every",
+        type=int,
+        default=None,
+        help="environment steps between validations (best model in OUT/best, OUT/learning_curve.png); "
+        "0: none; None: 500000 on lipm, none on bullet",
+    )
+    tr.add_argument("--validation-episodes", type=int, default=500, help="episodes of the validation suite")
+    tr.add_argument("--no-progress", action="store_true", help="no progress bar")
     tr.add_argument("--seed", type=int, default=0, help="training seed")
     tr.add_argument("--checkpoint-every", type=int, default=50_000, help="environment steps between checkpoints (>= 1)")
     tr.add_argument("--resume", action="store_true", help="continue the run in --out (same settings)")
@@ -519,16 +535,24 @@ def _sensitivity(args) -> int:
 
 def _train(args) -> int:
     from nao_balance_env.rl import ALGOS, TrainingInterrupted, runs
+    from nao_balance_env.rl.end_to_end import END_TO_END, is_base
 
     problem = _check_backend(args.backend)
     if problem:
         return _fail(problem)
     if args.algo not in ALGOS:
         return _fail(f"unknown algorithm {args.algo!r}; known: {list(ALGOS)}")
-    if args.base not in controllers.CONTROLLERS:
-        return _fail(f"unknown base controller {args.base!r}; known controllers: {sorted(controllers.CONTROLLERS)}")
-    if args.timesteps < 1 or args.envs < 1:
+    if not is_base(args.base):
+        return _fail(
+            f"unknown base controller {args.base!r}; known controllers: {sorted(controllers.CONTROLLERS)}, "
+            f"or {END_TO_END!r} (an end-to-end policy, no planner)"
+        )
+    if (args.timesteps is not None and args.timesteps < 1) or (args.envs is not None and args.envs < 1):
         return _fail(f"--timesteps and --envs must be >= 1, got {args.timesteps} and {args.envs}")
+    if args.validate_every is not None and args.validate_every < 0:
+        return _fail(f"--validate-every must be >= 0 (environment steps; 0: no validation), got {args.validate_every}")
+    if args.validation_episodes < 1:
+        return _fail(f"--validation-episodes must be >= 1, got {args.validation_episodes}")
     if args.checkpoint_every < 1:
         return _fail(f"--checkpoint-every must be >= 1 (environment steps), got {args.checkpoint_every}")
     settings = f"--base {args.base} --algo {args.algo} --backend {args.backend}"
@@ -550,10 +574,11 @@ def _train(args) -> int:
         return 130 if exc.sigint else 1
     except (ValueError, OSError) as exc:  # bad run directory or run files: the message names them
         return _fail(str(exc))
+    compare = "thesis" if args.base == END_TO_END else args.base  # end_to_end is no evaluable controller
     print(
         f"trained {out['steps']} steps ({out['total_timesteps']} in total) in {out['wall_s']:.1f} s "
         f"({out['steps_per_s']:.0f} steps/s); evaluate with: nao-balance evaluate --backend {args.backend} "
-        f"--controllers {args.base},residual:{args.out}"
+        f"--controllers {compare},residual:{args.out}"
     )
     return 0
 
@@ -563,6 +588,8 @@ def _train_run(args, record: dict, t0: float) -> dict:
     from nao_balance_env.rl import TrainingInterrupted, train
 
     status = "failed"
+    meta = Path(args.out, "residual.json")
+    before = meta.stat().st_mtime_ns if meta.is_file() else None  # a refused call must not touch run.json
     try:
         out = train(
             args.base,
@@ -575,6 +602,9 @@ def _train_run(args, record: dict, t0: float) -> dict:
             resume=args.resume,
             overwrite=args.overwrite,
             checkpoint_every=args.checkpoint_every,
+            validate_every=args.validate_every,
+            validation_episodes=args.validation_episodes,
+            progress_bar=not args.no_progress,
         )
         status = "complete"
         return out
@@ -582,7 +612,7 @@ def _train_run(args, record: dict, t0: float) -> dict:
         status = "interrupted"
         raise
     finally:
-        if Path(args.out, "residual.json").is_file():  # a run directory exists (not a refused one)
+        if meta.is_file() and meta.stat().st_mtime_ns != before:  # this call started (or resumed) the run
             atomic_write_json(
                 Path(args.out) / "run.json", {**record, "status": status, "wall_s": time.perf_counter() - t0}
             )

@@ -3,7 +3,8 @@
 :class:`ResidualController` loads a run directory written by
 :func:`~nao_balance_env.rl.training.train` as a controller like any other: on a batch of
 observations it computes the base action, normalises the augmented observation with the saved
-statistics, asks the model for a deterministic residual and composes the action exactly as
+statistics, computes the model's deterministic residual (:class:`~nao_balance_env.rl.actor.NumpyActor`:
+the same floats for an observation alone or in any batch) and composes the action exactly as
 :class:`~nao_balance_env.rl.wrappers.ResidualWrapper` does. :func:`load_residual` is the factory
 that ``import nao_balance_env.rl`` registers with ``controllers`` for names ``"residual:DIR"``.
 A residual refuses to act on the other backend than the one it was trained on (unless
@@ -17,11 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-import controllers
 from controllers.base import config_and_names
 from nao_balance_env.core.config import BalanceConfig
 from nao_balance_env.envs.base import action_bounds
 from nao_balance_env.rl import runs
+from nao_balance_env.rl.actor import NumpyActor
+from nao_balance_env.rl.end_to_end import make_base
 from nao_balance_env.rl.wrappers import augment_observation, compose_action
 
 __all__ = ["ResidualController", "load_residual", "RESIDUAL_PREFIX"]
@@ -58,15 +60,12 @@ class ResidualController:
         if target is not None:
             runs.check_backend(path, meta, target, allow_backend_mismatch)
         self.model = runs.load_model(path / runs.MODEL_FILE, meta["algo"])
+        self.actor = NumpyActor(self.model)  # the same action for a row whatever the batch size
         self.normalizer = runs.load_normalizer(
             path / runs.NORMALIZER_FILE, obs_dim=self.model.observation_space.shape[0]
         )
         self.config = config or BalanceConfig(**meta["config"])
-        self.base = (
-            controllers.make(meta["base"], self.config)
-            if obs_names is None
-            else controllers.CONTROLLERS[meta["base"]](self.config, obs_names)
-        )
+        self.base = make_base(meta["base"], self.config, obs_names)
         self.scale = np.asarray(meta["scale"])
         self.include_base_action = meta["include_base_action"]
         self.low, self.high = action_bounds(self.config)
@@ -84,7 +83,7 @@ class ResidualController:
         base_action, _ = self.base.predict(obs, episode_start=episode_start)
         aug = augment_observation(obs, base_action, self.include_base_action)
         norm = self.normalizer.normalize_obs(aug if not single else aug[None, :])
-        residual, _ = self.model.predict(norm, deterministic=True)
+        residual = self.actor(norm)
         action = compose_action(base_action, residual[0] if single else residual, self.scale, self.low, self.high)
         return action, state
 

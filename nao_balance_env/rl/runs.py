@@ -28,6 +28,7 @@ from pathlib import Path
 
 from nao_balance_env.core.config import BalanceConfig
 from nao_balance_env.envs.registry import BACKENDS, ENTRY_POINTS, ENV_IDS, env_id
+from nao_balance_env.envs.rewards import DEFAULT_REWARD_WEIGHTS
 
 __all__ = [
     "MODEL_FILE",
@@ -35,6 +36,8 @@ __all__ = [
     "META_FILE",
     "CHECKPOINT_DIR",
     "RUN_FILES",
+    "RUN_PATTERNS",
+    "LEGACY_DEFAULTS",
     "RESUME_FIELDS",
     "RunError",
     "backend_config",
@@ -61,8 +64,20 @@ CHECKPOINT_PREFIX = "residual"
 """Name prefix of the checkpoint files."""
 RECORD_FILE = "run.json"
 """The run record the command line writes beside the run's files."""
-RUN_FILES = (MODEL_FILE, NORMALIZER_FILE, META_FILE, CHECKPOINT_DIR, RECORD_FILE)
+RUN_FILES = (
+    MODEL_FILE,
+    NORMALIZER_FILE,
+    META_FILE,
+    CHECKPOINT_DIR,
+    RECORD_FILE,
+    "progress.csv",
+    "validation.csv",
+    "learning_curve.png",
+    "best",
+)
 """What a run writes into its directory (and what ``overwrite`` replaces)."""
+RUN_PATTERNS = ("progress-resumed-*.csv", ".log-resumed-*", "events.out.tfevents.*")
+"""Logs of resumed runs, moved with :data:`RUN_FILES` by ``overwrite``."""
 RESUME_FIELDS = (
     "algo",
     "backend",
@@ -71,11 +86,16 @@ RESUME_FIELDS = (
     "include_base_action",
     "residual_penalty",
     "episode_steps",
+    "training_push",
+    "reward_weights",
     "config",
 )
 """Metadata fields a resumed run must share with the saved one (seed and worker count may differ)."""
 _ID_BACKENDS = {gym_id: backend for backend, gym_id in ENV_IDS.items()}
 _REQUIRED_FIELDS = ("base", "algo", "backend", "scale", "include_base_action", "config")
+
+LEGACY_DEFAULTS = {"reward_weights": dict(DEFAULT_REWARD_WEIGHTS)}
+"""What a run saved before a field existed trained with (the env's default reward weights)."""
 
 
 class RunError(ValueError):
@@ -234,9 +254,11 @@ def load_normalizer(pkl_path, venv=None, obs_dim: int | None = None):
 def check_resume(path, saved: dict, requested: dict) -> None:
     """RunError naming every :data:`RESUME_FIELDS` field where ``requested`` differs from ``saved``."""
     diff = [
-        f"{k} {requested[k]!r} (saved run: {saved[k]!r})"
+        f"{k} {requested[k]!r} (saved run: {saved.get(k, LEGACY_DEFAULTS.get(k))!r})"
         for k in RESUME_FIELDS
-        if k in saved and k in requested and json.loads(json.dumps(requested[k])) != saved[k]
+        if k in requested
+        and (k in saved or k in LEGACY_DEFAULTS)
+        and json.loads(json.dumps(requested[k])) != saved.get(k, LEGACY_DEFAULTS.get(k))
     ]
     if diff:
         raise RunError(
@@ -266,6 +288,7 @@ def prepare_run_dir(out, resume: bool, overwrite: bool) -> Path | None:
         )
     out.mkdir(parents=True, exist_ok=True)
     previous = [out / name for name in RUN_FILES if (out / name).exists()]
+    previous += sorted(p for pattern in RUN_PATTERNS for p in out.glob(pattern))
     if not previous:
         return None
     backup = Path(tempfile.mkdtemp(dir=out, prefix=time.strftime("replaced-%Y%m%d-%H%M%S-")))

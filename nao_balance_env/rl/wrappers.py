@@ -4,7 +4,7 @@
 residual ``r`` in ``Box(-1, 1, (5,))``; the env receives
 ``clip(base(obs) + scale * r, action_space.low, action_space.high)`` where ``base`` is a
 controller (``controllers.make`` name or instance) and ``scale`` a per-entry physical scale
-(:data:`DEFAULT_RESIDUAL_SCALE`: 0.2 m/s of ZMP rate, 20 mm of landing, 50 ms of remaining step
+(:data:`DEFAULT_RESIDUAL_SCALE`: 0.3 m/s of ZMP rate, 40 mm of landing, 80 ms of remaining step
 time). The observation is optionally augmented with the base action (physical units). The same
 two functions, :func:`compose_action` and :func:`augment_observation`, serve training (this
 wrapper) and deployment (:class:`nao_balance_env.rl.controller.ResidualController`), so a trained
@@ -16,12 +16,20 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-import controllers
+from nao_balance_env.rl.end_to_end import make_base
 
-__all__ = ["ResidualWrapper", "DEFAULT_RESIDUAL_SCALE", "compose_action", "augment_observation"]
+__all__ = [
+    "ResidualWrapper",
+    "DEFAULT_RESIDUAL_SCALE",
+    "augment_observation",
+    "check_residual_settings",
+    "compose_action",
+]
 
-DEFAULT_RESIDUAL_SCALE = (0.2, 0.2, 0.02, 0.02, 0.05)
-"""Physical size of a unit residual: (m/s, m/s, m, m, s)."""
+DEFAULT_RESIDUAL_SCALE = (0.3, 0.3, 0.04, 0.04, 0.08)
+"""Physical size of a unit residual: (m/s, m/s, m, m, s). Large enough for a recovery step
+(0.04 m is close to half the sagittal step limit of 0.09 m); the previous (0.2, 0.2, 0.02, 0.02,
+0.05) trained residuals no better than their base (``benchmarks/README.md``, residual recipe)."""
 
 
 def compose_action(base_action, residual, scale, low, high) -> np.ndarray:
@@ -37,6 +45,16 @@ def augment_observation(obs, base_action, include_base_action: bool) -> np.ndarr
     if not include_base_action:
         return obs
     return np.concatenate([obs, np.asarray(base_action, dtype=np.float32)], axis=-1)
+
+
+def check_residual_settings(scale, residual_penalty) -> tuple[np.ndarray, float]:
+    """``(scale, residual_penalty)`` checked: 5 finite non-negative scales, a finite penalty >= 0."""
+    scale = np.asarray(scale, dtype=np.float64)
+    if scale.shape != (5,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
+        raise ValueError(f"scale must be 5 finite non-negative numbers, got {scale!r}")
+    if not (np.isfinite(residual_penalty) and residual_penalty >= 0):
+        raise ValueError(f"residual_penalty must be finite and >= 0, got {residual_penalty!r}")
+    return scale, float(residual_penalty)
 
 
 class ResidualWrapper(gym.Wrapper):
@@ -60,16 +78,10 @@ class ResidualWrapper(gym.Wrapper):
         residual_penalty: float = 0.0,
     ):
         super().__init__(env)
-        self.base = controllers.make(base, env) if isinstance(base, str) else base
+        self.base = make_base(base, env) if isinstance(base, str) else base
         self.base_name = base if isinstance(base, str) else getattr(base, "name", type(base).__name__)
-        scale = np.asarray(scale, dtype=np.float64)
-        if scale.shape != (5,) or not np.all(np.isfinite(scale)) or np.any(scale < 0):
-            raise ValueError(f"scale must be 5 finite non-negative numbers, got {scale!r}")
-        self.scale = scale
+        self.scale, self.residual_penalty = check_residual_settings(scale, residual_penalty)
         self.include_base_action = bool(include_base_action)
-        if not (np.isfinite(residual_penalty) and residual_penalty >= 0):
-            raise ValueError(f"residual_penalty must be finite and >= 0, got {residual_penalty!r}")
-        self.residual_penalty = float(residual_penalty)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (5,), np.float32)
         dim = env.observation_space.shape[0] + (5 if include_base_action else 0)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (dim,), np.float32)

@@ -12,7 +12,7 @@ import nao_balance_env.rl
 from nao_balance_env import BalanceConfig
 from nao_balance_env.disturbances.suites import make_suite
 from nao_balance_env.harness.evaluation import evaluate
-from nao_balance_env.rl import ResidualWrapper, heldout_seed, load_residual, train
+from nao_balance_env.rl import DEFAULT_RESIDUAL_SCALE, ResidualWrapper, heldout_seed, load_residual, train
 
 
 def test_residual_wrapper_composes_and_checks():
@@ -24,7 +24,9 @@ def test_residual_wrapper_composes_and_checks():
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([1, 0, 0, 0, 0], np.float32))
     assert info["base_action"][0] == base[0]
-    assert info["zmp_rate_applied"][0] == pytest.approx(base[0] + 0.2, abs=1e-5)  # base + 0.2 m/s x residual
+    assert info["zmp_rate_applied"][0] == pytest.approx(
+        base[0] + DEFAULT_RESIDUAL_SCALE[0], abs=1e-5
+    )  # base + scale x residual
     penalised = ResidualWrapper(gym.make("NaoBalanceLIPM-v0"), "thesis", residual_penalty=0.5)
     penalised.reset(seed=0)
     _, reward, _, _, info = penalised.step(np.array([1, 0, 0, 0, 0.5], np.float32))

@@ -62,12 +62,13 @@ def test_sigint_saves_a_resumable_run_and_says_where(tmp_path):
 
 
 def test_a_dead_worker_saves_a_resumable_run(tmp_path):
+    """Worker processes train on the PyBullet Nao (the point mass is one in-process vector env)."""
     out = tmp_path / "run"
     with pytest.raises(TrainingInterrupted, match="worker process died") as caught:
-        _tiny(out, timesteps=10_000, n_envs=2, callback=_Stop(5, kill_worker=True))
+        _tiny(out, backend="bullet", timesteps=10_000, n_envs=2, callback=_Stop(5, kill_worker=True))
     assert not caught.value.sigint and caught.value.total_timesteps == 10
     assert json.loads((out / "residual.json").read_text())["status"] == "interrupted"
-    again = _tiny(out, resume=True, algo_kwargs=None)  # on fewer workers: allowed
+    again = _tiny(out, backend="bullet", resume=True, algo_kwargs=None)  # on fewer workers: allowed
     assert again["total_timesteps"] >= 10 + 32
 
 
