@@ -16,11 +16,14 @@ instead of a traceback from deep inside pickle or stable-baselines3.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pickle
 import re
+import signal
 import tempfile
+import threading
 import time
 import warnings
 import zipfile
@@ -50,6 +53,7 @@ __all__ = [
     "read_metadata",
     "resume_source",
     "saved_algo",
+    "sigint_held",
 ]
 
 MODEL_FILE = "model.zip"
@@ -325,3 +329,17 @@ def resume_source(out, saved: dict) -> tuple[Path, Path, int]:
     if not stats.is_file():
         raise RunError(f"cannot resume from {model}: {stats} is missing")
     return model, stats, steps
+
+
+@contextlib.contextmanager
+def sigint_held(received: list):
+    """Hold SIGINT (appending it to ``received``) while the run is saved, so that a second Ctrl-C
+    cannot leave a half-written model; outside the main thread signals cannot be set (no-op)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)

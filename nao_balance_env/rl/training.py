@@ -270,25 +270,11 @@ def _write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-@contextlib.contextmanager
-def _sigint_held(received: list):
-    """Hold SIGINT (appending it to ``received``) while the run is saved, so that a second Ctrl-C
-    cannot leave a half-written model; outside the main thread signals cannot be set (no-op)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: received.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
-
-
 def _save_run(out: Path, model, venv, meta: dict) -> bool:
     """Save model, statistics and metadata into ``out`` (each file replaced whole); True if a
     SIGINT arrived meanwhile."""
     received: list = []
-    with _sigint_held(received):
+    with runs.sigint_held(received):
         tmp_model, tmp_stats = out / ".model.tmp.zip", out / f".{runs.NORMALIZER_FILE}.tmp"
         model.save(str(tmp_model))
         venv.save(str(tmp_stats))

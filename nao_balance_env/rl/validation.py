@@ -18,6 +18,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import signal
 from pathlib import Path
 
 import gymnasium as gym
@@ -26,6 +27,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 from nao_balance_env.disturbances.suites import Suite, make_suite
 from nao_balance_env.envs.registry import env_id
+from nao_balance_env.rl.runs import sigint_held
 from nao_balance_env.rl.vector import VectorResidualWrapper
 from nao_balance_env.rl.wrappers import ResidualWrapper
 
@@ -156,14 +158,23 @@ class ValidationCallback(BaseCallback):
     def _save_best(self, venv, rate: float) -> None:
         best = self.out / BEST_DIR
         best.mkdir(exist_ok=True)
-        self.model.save(str(best / ".model.tmp.zip"))
-        venv.save(str(best / ".vecnormalize.tmp.pkl"))
-        os.replace(best / ".model.tmp.zip", best / "model.zip")
-        os.replace(best / ".vecnormalize.tmp.pkl", best / "vecnormalize.pkl")
-        meta = {**self.meta, "status": "best", "total_timesteps": int(self.num_timesteps), "validation_success": rate}
-        tmp = best / ".residual.json.tmp"
-        tmp.write_text(json.dumps(meta, indent=2))
-        os.replace(tmp, best / "residual.json")
+        received: list = []
+        with sigint_held(received):  # a Ctrl-C meanwhile cannot leave a model and statistics of two steps
+            self.model.save(str(best / ".model.tmp.zip"))
+            venv.save(str(best / ".vecnormalize.tmp.pkl"))
+            os.replace(best / ".model.tmp.zip", best / "model.zip")
+            os.replace(best / ".vecnormalize.tmp.pkl", best / "vecnormalize.pkl")
+            meta = {
+                **self.meta,
+                "status": "best",
+                "total_timesteps": int(self.num_timesteps),
+                "validation_success": rate,
+            }
+            tmp = best / ".residual.json.tmp"
+            tmp.write_text(json.dumps(meta, indent=2))
+            os.replace(tmp, best / "residual.json")
+        if received:
+            signal.raise_signal(signal.SIGINT)  # delivered to the training's own handler, now that best/ is whole
 
 
 def _read_rows(path: Path) -> list[dict]:

@@ -208,3 +208,30 @@ def test_end_to_end_base_spans_the_action_space_and_resume_keeps_saved_settings(
     assert again["reward_weights"]["step_change"] == 0.1  # the env's defaults, as the old run trained
     with pytest.raises(ValueError, match="scale"):  # an explicit other setting is still refused
         train("thesis", old, timesteps=64, resume=True, scale=(0.3, 0.3, 0.04, 0.04, 0.08), n_envs=4, validate_every=0)
+
+
+def test_a_ctrl_c_during_the_best_model_save_waits_for_the_whole_save(tmp_path):
+    import signal
+
+    from nao_balance_env.rl.validation import ValidationCallback, validation_suite
+
+    vec = make_vec(4, max_episode_steps=20, autoreset_mode="SameStep")
+    venv = VecNormalize(Sb3VecEnv(VectorResidualWrapper(vec, "thesis")))
+    model = PPO("MlpPolicy", venv, n_steps=8, batch_size=32, device="cpu", seed=0)
+    callback = ValidationCallback(tmp_path, validation_suite(0, 4), "lipm", "thesis", (0.3,) * 5, True, 10, {})
+    callback.init_callback(model)
+    save = model.save
+
+    def save_with_ctrl_c(path):  # the user presses Ctrl-C in the middle of the save
+        signal.raise_signal(signal.SIGINT)
+        save(path)
+
+    model.save = save_with_ctrl_c
+    seen = []
+    previous = signal.signal(signal.SIGINT, lambda *_: seen.append((tmp_path / "best" / "vecnormalize.pkl").is_file()))
+    try:
+        callback._save_best(venv, 0.5)
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert seen == [True]  # delivered once, after the statistics were written too
+    assert (tmp_path / "best" / "model.zip").is_file() and (tmp_path / "best" / "residual.json").is_file()
