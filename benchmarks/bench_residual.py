@@ -145,6 +145,15 @@ def evaluate_runs(trained: list[dict], bases: list[str], episodes: int) -> dict:
     return report
 
 
+def write_report(report: dict, path: Path, json_path=None) -> None:
+    """Write ``report`` to ``path`` (and to ``json_path`` if given) and print it."""
+    text = json.dumps(report, indent=2)
+    Path(path).write_text(text)
+    if json_path:
+        Path(json_path).write_text(text)
+    print(text)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--json", help="write the report to this JSON file")
@@ -171,11 +180,7 @@ def main() -> None:
         report = json.loads((earlier / "report.json").read_text())
         bases = sorted({r["base"] for r in report["runs"]} - {END_TO_END})  # the report's own
         report.update(evaluate_runs(report["runs"], bases, args.episodes))
-        text = json.dumps(report, indent=2)
-        default_target(earlier / "report-evaluated.json").write_text(text)
-        if args.json:
-            Path(args.json).write_text(text)
-        print(text)
+        write_report(report, default_target(earlier / "report-evaluated.json"), args.json)
         return
     out = default_target("results/bench_residual") if args.out is None else check_target(args.out, args.overwrite)
     jobs = [
@@ -214,11 +219,7 @@ def main() -> None:
     plot_curves(trained, out / "learning_curves.png")
     report = evaluate_runs(trained, bases, args.episodes)
     report["total_wall_s"] = round(time.perf_counter() - t0, 1)
-    text = json.dumps(report, indent=2)
-    (out / "report.json").write_text(text)
-    if args.json:
-        Path(args.json).write_text(text)
-    print(text)
+    write_report(report, out / "report.json", args.json)
 
 
 if __name__ == "__main__":

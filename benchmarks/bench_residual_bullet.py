@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_residual import write_report  # the script's folder is on sys.path
 from stable_baselines3.common.callbacks import BaseCallback
 
 from nao_balance_env.disturbances.suites import make_suite
@@ -66,11 +67,7 @@ def main() -> None:
             "mcnemar": mcnemar_exact(ok[residual], ok[args.base]),
         }
         print(json.dumps({name: report[name]}, indent=1), flush=True)
-    text = json.dumps(report, indent=2)
-    (Path(out) / "report.json").write_text(text)
-    if args.json:
-        Path(args.json).write_text(text)
-    print(text)
+    write_report(report, Path(out) / "report.json", args.json)
 
 
 if __name__ == "__main__":

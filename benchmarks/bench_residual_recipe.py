@@ -26,9 +26,9 @@ import argparse
 import json
 import time
 from concurrent.futures import ProcessPoolExecutor
-from pathlib import Path
 
 import numpy as np
+from bench_residual import write_report  # the script's folder is on sys.path
 
 from nao_balance_env.disturbances.suites import make_suite
 from nao_balance_env.harness.evaluation import evaluate
@@ -87,11 +87,7 @@ def main() -> None:
         report[suite_name] = rows
         print(json.dumps({suite_name: rows}, indent=1), flush=True)
     report["total_wall_s"] = round(time.perf_counter() - t0, 1)
-    text = json.dumps(report, indent=2)
-    (out / "report.json").write_text(text)
-    if args.json:
-        Path(args.json).write_text(text)
-    print(text)
+    write_report(report, out / "report.json", args.json)
 
 
 if __name__ == "__main__":

@@ -137,6 +137,17 @@ class LipmBatch:
         lateral = max(abs(v) for v in c.polygon_y) + (c.foot_separation + c.step_limit_lateral) * reach
         return np.array([sagittal, lateral])
 
+    @staticmethod
+    def check_spec(i: int, spec) -> None:
+        """Refuse what the point mass cannot run as episode ``i``: a non-spec (``TypeError``), ball
+        hits or a model variation (``ValueError``: they need the multibody backend)."""
+        if not isinstance(spec, EpisodeSpec):
+            raise TypeError(f"specs[{i}] must be an EpisodeSpec, got {type(spec).__name__}")
+        if spec.balls or spec.model is not None:
+            raise ValueError(
+                f"specs[{i}] has ball hits or a model variation: they need a multibody backend (NaoBalance-v0)"
+            )
+
     side = property(lambda self: self.gait.side, doc="(n,) support side (+1 left, -1 right).")
     foot = property(lambda self: self.gait.foot, doc="(n, 2) support-foot centre, world (m).")
     elapsed = property(lambda self: self.gait.elapsed, doc="(n,) cycles since the step began.")
@@ -151,12 +162,7 @@ class LipmBatch:
         if not specs:
             raise ValueError("reset needs at least one EpisodeSpec")
         for i, s in enumerate(specs):
-            if not isinstance(s, EpisodeSpec):
-                raise TypeError(f"specs[{i}] must be an EpisodeSpec, got {type(s).__name__}")
-            if s.balls or s.model is not None:
-                raise ValueError(
-                    f"specs[{i}] has ball hits or a model variation: they need a multibody backend (NaoBalance-v0)"
-                )
+            self.check_spec(i, s)
         c = self.config
         n = len(specs)
         self._set_schedules(specs)

@@ -90,7 +90,7 @@ class LipmVectorBatch(LipmBatch):
         for i, spec in zip(idx, specs, strict=True):
             timing = known.get(id(spec))
             if timing is None:
-                self._check_spec(int(i), spec)
+                self.check_spec(int(i), spec)
                 # capped: an event beyond 2**62 cycles is never reached, but would not fit an int64
                 timing = known[id(spec)] = (min(spec.last_cycle(dt) + 1, _NEVER), spec.first_cycle(dt))
             horizons.append(timing[0])
@@ -112,15 +112,6 @@ class LipmVectorBatch(LipmBatch):
             active, offset = self._window_rows(self.cycles)
             err0 = np.zeros((self.n, 2, 3)) if self._win_errors is None else self._win_errors[self._rows, offset]
             self.x[disturbed] = self.x[disturbed] + np.where(active[:, None, None], err0, 0.0)[disturbed]
-
-    @staticmethod
-    def _check_spec(i: int, spec) -> None:
-        if not isinstance(spec, EpisodeSpec):
-            raise TypeError(f"specs for episode {i} must be an EpisodeSpec, got {type(spec).__name__}")
-        if spec.balls or spec.model is not None:
-            raise ValueError(
-                f"the spec of episode {i} has ball hits or a model variation: they need a multibody backend"
-            )
 
     def _has_errors(self, i: int) -> bool:
         spec = self.specs[i]
