@@ -24,7 +24,15 @@ from nao_balance_env.core.config import BalanceConfig
 from nao_balance_env.core.layout import ACTION_NAMES, ObsIndex, observation_names
 from nao_balance_env.core.planning import ReferenceSums
 
-__all__ = ["Predictor", "Controller", "Situation", "config_and_names", "linear_columns", "FOLLOWING_STEPS"]
+__all__ = [
+    "Predictor",
+    "Controller",
+    "Situation",
+    "check_remaining_bounds",
+    "config_and_names",
+    "linear_columns",
+    "FOLLOWING_STEPS",
+]
 
 FOLLOWING_STEPS = ("alternating", "constant")
 """Readings of the following steps a planner previews in the lateral plane (:class:`Controller`)."""
@@ -121,6 +129,18 @@ class Situation:
     def polygon_centre(self) -> np.ndarray:
         """(n, 2) centre of the support polygon."""
         return 0.5 * (self.polygon_lo + self.polygon_hi)
+
+
+def check_remaining_bounds(sit: Situation) -> None:
+    """Raise ``ValueError`` naming the first env whose ``remaining_lo`` exceeds its
+    ``remaining_hi`` (cycles): no step duration would be allowed there."""
+    bad = sit.remaining_lo > sit.remaining_hi
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise ValueError(
+            f"remaining_lo = {int(sit.remaining_lo[i])} exceeds remaining_hi = {int(sit.remaining_hi[i])} "
+            f"cycles in env {i}: no step duration is allowed"
+        )
 
 
 class Controller:

@@ -65,7 +65,7 @@ import math
 
 import numpy as np
 
-from controllers.base import Controller, Situation
+from controllers.base import Controller, Situation, check_remaining_bounds
 from controllers.qp import check_weights, solve_tau
 from nao_balance_env.core.config import LEFT
 from nao_balance_env.core.gait import landing_limits
@@ -215,9 +215,8 @@ class DcmStepTimingController(Controller):
         """Remaining cycles ``(lo, hi)`` (n,) the QP may choose: the env's allowed ones, narrowed
         by ``duration_bounds`` (where that leaves none, the env's nearest), or the nominal one
         when ``timing=False``."""
+        check_remaining_bounds(sit)
         lo, hi = sit.remaining_lo, sit.remaining_hi
-        if (lo > hi).any():
-            raise ValueError("remaining_lo exceeds remaining_hi: no step duration is allowed")
         if not self.timing:
             s = np.minimum(np.maximum(sit.step_cycles - sit.elapsed, lo), hi)
             return s, s

@@ -69,7 +69,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from controllers.base import Controller, Situation
+from controllers.base import Controller, Situation, check_remaining_bounds
 
 __all__ = ["ThesisController", "THESIS_ALPHA", "THESIS_BETA", "CLOSED_FORMS", "COMMANDS", "REPLANS", "LANDING_LIMITS"]
 
@@ -329,9 +329,8 @@ class ThesisController(Controller):
         bad = (q[:, :, 0:4] < self._threshold).reshape(n, 2, 2, 2, -1).any(axis=(1, 2))  # (n, 2, S)
         energy = j2.sum(axis=1)
         cost = energy + self.penalty * bad.sum(axis=1)
+        check_remaining_bounds(sit)
         lo, hi = sit.remaining_lo[:, None], sit.remaining_hi[:, None]
-        if (lo > hi).any():
-            raise ValueError("remaining_lo exceeds remaining_hi: no step duration is allowed")
         if not self.timing:  # the nominal remaining duration, clipped to the allowed ones
             lo = hi = np.minimum(np.maximum(sit.step_cycles - sit.elapsed, sit.remaining_lo), sit.remaining_hi)[:, None]
         cost[(self._grid < lo) | (self._grid > hi)] = np.inf  # the step-duration limits

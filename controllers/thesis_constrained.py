@@ -46,11 +46,16 @@ Active sets, in order: (0) none — the thesis's closed form, taken from
 inactive (``u'`` proportional to ``a``, so its last sample decides (4.22)); (2) the polygon
 plateau from ``i* = 1 .. s``, landing free or on its limit. (0) is optimal when feasible; else
 (1) when feasible (the optimum without the polygon constraint, feasible for the full problem);
-else the optimum has the polygon active and is the cheapest feasible (2) — all ``i*`` of all
-such (env, plane, candidate) triples are evaluated at once (see :meth:`_plateau_solve`). The tests compare this with SLSQP
-on the full problem (every sample constrained). Assumption: ``p_ref(k)`` lies in the shrunk
-polygon, which holds in closed loop (each plan starts at the reference the previous decision
-commanded, or at the new foot's centre).
+else the optimum has the polygon active and is the cheapest feasible (2), found for all such
+(env, plane, candidate) triples at once by a bisection over ``i*`` (:meth:`_plateau_solve`).
+The tests compare this with SLSQP on the full problem (every sample constrained). A decision
+(:meth:`act`) solves (2) only for the candidates that can still win (a lower bound prunes the
+rest) and equals the argmin over every candidate of :meth:`plan`. Assumption: ``p_ref(k)`` lies in the shrunk
+polygon, which holds in closed loop with ``zmp_command="reference"`` (each plan starts at the
+reference the previous decision commanded, or at the new foot's centre) up to float32 rounding,
+which :meth:`_start_inside` removes; with ``"preview"`` the commanded ZMP, hence ``p_ref(k)``, can
+lie anywhere in the margin band, and the plan is then the one from that reference (a plane whose
+plateau has no start takes the extreme plan).
 
 Infeasible candidates: a plane is infeasible when even the extreme plan — every current-step
 sample on ``B`` and the landing on its drive-side limit — leaves a residual of the drive's sign;
@@ -58,23 +63,44 @@ that residual ``v`` (m: the tracking error the law will produce at ``k+1``) is t
 violation. If no allowed candidate is feasible in both planes the candidate with the least
 ``v_x + v_y`` is chosen (ties: the shortest), with the extreme plan in its infeasible planes.
 
-The applied ZMP rate is the preview law (3.8) on the chosen plan, as for ``thesis``, so the two
-planners differ only in how the optimisation is solved. Weights and units as in
+How the plan becomes the command (``zmp_command``): by default (``"reference"``) the ZMP is driven
+to the plan's next reference, ``u = (p_ref(k) + dt u'_0 - p(k)) / dt``, so the next ZMP is a
+point the constraints hold for: inside the shrunk polygon whenever a candidate is feasible.
+``"preview"`` runs the preview law (3.8) on the plan, as ``thesis`` does; its output ZMP answers
+the state error through ``-G_x x`` and is not bound by the constraints on the reference, and in
+the search below it never reaches the baselines at any margin.
+
+Defaults chosen by a documented search (``benchmarks/bench_thesis_constrained.py --search``,
+every combination reported in ``benchmarks/README.md``): margins 0-15 mm x both commands on
+Table 5.3's protocol under both fall checks and both timelines, on seed 1 (the reproduction and
+the tests use seed 0), 500 episodes per sigma; the rule: among the combinations at least as good
+as the better of Nishiwaki-Kagami and Urata in every (protocol, sigma) cell, the most successes
+summed over the cells. Winner: ``"reference"`` with a 10 mm margin. The published tables take
+no part in it.
+
+Weights and units as in
 :mod:`controllers.thesis`: ``alpha`` s^2/m^2, ``beta`` 1/m^2 (``THESIS_ALPHA``, ``THESIS_BETA``);
 ``margin`` m; ``duration_weight`` 1/s^2.
 """
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
-from controllers.base import Situation
+from controllers.base import Situation, check_remaining_bounds
 from controllers.thesis import _TOL, THESIS_ALPHA, THESIS_BETA, ThesisController
 
-__all__ = ["ThesisConstrainedController"]
+__all__ = ["ThesisConstrainedController", "ZMP_COMMANDS", "DEFAULT_MARGIN"]
+
+ZMP_COMMANDS = ("reference", "preview")
+"""How the chosen plan becomes ``u(k)``: the plan's next reference, or the preview law (3.8) on it."""
+DEFAULT_MARGIN = 0.010
+"""m: the default shrink of the support polygon (``benchmarks/bench_thesis_constrained.py --search``)."""
 
 _RATE_TOL = 1e-12  # m/s: a rate of the drive's sign within rounding
-_CHUNK = 4096  # (env, plane, candidate) triples whose plateaus are evaluated together
+_REF_TOL = 1e-7  # m: how far float32 observations/actions can put a bound-held reference outside
 
 
 def _finite(label: str, value, lower: float, strict: bool = False) -> float:
@@ -97,6 +123,12 @@ class ThesisConstrainedController(ThesisController):
             than half its narrowest width.
         duration_weight: cost per squared change of the remaining step time against the
             current plan's (1/s^2), >= 0; 0 (default) leaves the duration free.
+        zmp_command: how the chosen plan becomes the ZMP rate: ``"reference"`` (default) puts
+            the next ZMP on the plan's next reference, so the constraints on the reference bind
+            the executed ZMP; ``"preview"`` runs the preview law (3.8) on the plan, as ``thesis``
+            does (:data:`ZMP_COMMANDS`).
+        following_steps: ``"alternating"`` (default) or ``"constant"``, see
+            :class:`~controllers.base.Controller` (the reading of that name reaches it).
     """
 
     name = "thesis_constrained"
@@ -107,9 +139,13 @@ class ThesisConstrainedController(ThesisController):
         obs_names=None,
         alpha: float = THESIS_ALPHA,
         beta: float = THESIS_BETA,
-        margin: float = 0.0,
+        margin: float = DEFAULT_MARGIN,
         duration_weight: float = 0.0,
+        zmp_command: str = "reference",
+        following_steps: str = "alternating",
     ) -> None:
+        if zmp_command not in ZMP_COMMANDS:
+            raise ValueError(f"zmp_command must be one of {list(ZMP_COMMANDS)}, got {zmp_command!r}")
         alpha = _finite("alpha", alpha, 0.0, strict=True)
         beta = _finite("beta", beta, 0.0)
         margin = _finite("margin", margin, 0.0)
@@ -117,9 +153,18 @@ class ThesisConstrainedController(ThesisController):
         width = min(config.polygon_x[1] - config.polygon_x[0], config.polygon_y[1] - config.polygon_y[0])
         if 2.0 * margin >= width:
             raise ValueError(f"margin = {margin!r} m must be less than half the polygon's narrowest width {width!r} m")
-        super().__init__(config, obs_names, alpha=alpha, beta=beta, penalty=0.0, landing_limits="penalty")
+        super().__init__(
+            config,
+            obs_names,
+            alpha=alpha,
+            beta=beta,
+            penalty=0.0,
+            landing_limits="penalty",
+            following_steps=following_steps,
+        )
         self.margin = margin
         self.duration_weight = duration_weight
+        self.zmp_command = zmp_command
         rs = self.sums
         smax = config.step_cycles_max
         s = np.arange(smax + 1)[:, None]
@@ -155,7 +200,10 @@ class ThesisConstrainedController(ThesisController):
             c1 = np.where(det == 0.0, 0.0, (i * self._plateau["a_last"] - a0) / det)
             c2 = np.where(det == 0.0, 1.0, (a1 - a0 * self._plateau["a_last"]) / det)
         self._last_rate = np.ascontiguousarray(np.stack([e1, e2, c1, c2], axis=0)[:, :, 1:])  # (4, smax+1, smax)
-        for t in (*self._plateau.values(), self._plateau_stack, self._last_rate):
+        self._smax = smax
+        # the same, one row (E1, E2, C1, C2) per (s, i*): row s * smax + (i* - 1)
+        self._last_rate_flat = np.ascontiguousarray(self._last_rate.reshape(4, -1).T)
+        for t in (*self._plateau.values(), self._plateau_stack, self._last_rate, self._last_rate_flat):
             t.setflags(write=False)
         self._b = rs.P[rs.n] - rs.P[self._grid]  # (S,)
         self._p_s = rs.P[self._grid]  # (S,): (3.14)'s weight of a constant current-step shift
@@ -169,51 +217,143 @@ class ThesisConstrainedController(ThesisController):
         """The constrained optimum of every plane and grid candidate ``s = 1 .. step_cycles_max``.
 
         Returns a dict of ``(n, 2, S)`` arrays: ``cost`` (the energy (4.11) at the optimum; the
-        extreme plan's where infeasible), ``feasible`` (bool), ``violation`` (m, 0 where
-        feasible), ``kind`` (0 no active constraint, 1 landing limit only, 2 polygon plateau,
-        3 infeasible: the extreme plan), ``plateau`` (``i*``, 0 unless kind 2 or 3), ``delta``
+        extreme plan's where infeasible), ``feasible`` (bool), ``violation`` (m: the extreme
+        plan's residual of the drive's sign; 0 for kinds 0/1 and, within rounding, 2),
+        ``kind`` (0 no active constraint, 1 landing limit only, 2 polygon plateau,
+        3 infeasible: the extreme plan), ``plateau`` (``i*``: ``s`` for kinds 0/1, 1 for kind 3), ``delta``
         (landing change from nominal, m), ``x``, ``y`` (rates ``u'_j = x a_j + y`` for
         ``j < i*``; for kinds 0/1 ``x = -kappa``, ``y = 0``, ``i* = s``), ``landing`` (m), and
         the thesis tables' ``q`` ``(n, 2, 7, S)`` (see :meth:`ThesisController._solve`).
         """
-        q, j2, free, kappa = self._solve(sit, None)
-        n, _, _, k = q.shape
-        m_nom = sit.landing_nominal[:, :, None]
-        lo, hi = sit.landing_lo[:, :, None], sit.landing_hi[:, :, None]
-        f = self._grid_factors
-        r = q[:, :, 6]
-        pol_ok = (q[:, :, 0] - self.margin >= 0.0) & (q[:, :, 2] - self.margin >= 0.0)
-        land_ok = (q[:, :, 1] >= -_TOL) & (q[:, :, 3] >= -_TOL)
-        free_ok = pol_ok & land_ok
-        # (1) the landing on the limit it breaks, u' proportional to a absorbing the rest
-        landing1 = np.clip(free, lo, hi)
-        r1 = r + f[3] * (landing1 - m_nom)
-        kappa1 = r1 * f[2]
-        shift = f[4] * (kappa1 - kappa)  # the last current-step sample moves by -shift
-        clamp_ok = ~land_ok & (q[:, :, 0] - shift - self.margin >= 0.0) & (q[:, :, 2] + shift - self.margin >= 0.0)
-        cost1 = self.alpha * r1 * r1 * f[2] + self.beta * (landing1 - m_nom) ** 2
-        grid = np.broadcast_to(self._grid, (n, 2, k))
+        sit = self._start_inside(sit)
+        base = self._costs(sit)
+        shape = base["cost"].shape
+        every = np.arange(base["cost"].size).reshape(shape)
         out = {
-            "q": q,
-            "cost": np.where(free_ok, j2, cost1),
-            "feasible": free_ok | clamp_ok,
-            "violation": np.zeros((n, 2, k)),
-            "kind": np.where(free_ok, 0, 1),
-            "plateau": np.where(free_ok | clamp_ok, grid, 0),
-            "delta": np.where(free_ok, free - m_nom, landing1 - m_nom),
-            "x": -np.where(free_ok, kappa, kappa1),
-            "y": np.zeros((n, 2, k)),
-            "landing": np.where(free_ok, free, landing1),
+            "q": base["q"],
+            "cost": base["cost"],
+            "feasible": base["feasible"],
+            "violation": np.zeros(shape),
+            "plateau": np.where(base["feasible"], self._grid, 0),
+            "y": np.zeros(shape),
+            **self._kinds01(base, every),
         }
-        need = ~out["feasible"]
-        if need.any():
-            self._plateau_solve(sit, out, need, r)
+        t = np.flatnonzero(~out["feasible"])
+        if t.size:
+            res = self._plateau_solve(self._triples(base, t))
+            for key, value in res.items():
+                out[key].reshape(-1)[t] = value
         return out
+
+    def _limited(self, base: dict, t: np.ndarray) -> tuple[np.ndarray, ...]:
+        """Active set (1) at the triples ``t`` (flat indices into ``(n, 2, S)``, any shape): the
+        landing on the limit its free optimum breaks and ``u'`` proportional to ``a`` absorbing
+        the rest. Returns the landing (m), ``kappa``, whether the polygon holds at the last
+        current-step sample, and the cost."""
+        qi, p, c = self._at(base, t)
+        qf, k = base["qf"], base["k"]
+        f2, f3, f4 = self._grid_factors[2:5, c]
+        planes = self._planes(base)[p]
+        landing = np.minimum(np.maximum(qf[qi + 4 * k], planes[..., 0]), planes[..., 1])
+        delta = landing - planes[..., 2]
+        r1 = qf[qi + 6 * k] + f3 * delta
+        kappa = r1 * f2
+        shift = f4 * (kappa - base["kappa"].reshape(-1)[t])  # the last current-step sample moves by -shift
+        inside = (qf[qi] - shift >= self.margin) & (qf[qi + 2 * k] + shift >= self.margin)
+        return landing, kappa, inside, self.alpha * r1 * r1 * f2 + self.beta * delta * delta
+
+    @staticmethod
+    def _at(base: dict, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """For flat triple indices ``t``: the flat index of quantity 0 in ``q`` (quantity ``j``
+        is ``+ j S``), the plane row ``p = 2 env + plane`` and the grid candidate ``c``."""
+        k = base["k"]
+        p, c = np.divmod(t, k)
+        return p * (7 * k) + c, p, c
+
+    def _start_inside(self, sit: Situation) -> Situation:
+        """``sit`` with each reference ``p_ref(k)`` within ``_REF_TOL`` (1e-7 m) outside the shrunk
+        polygon projected onto it.
+
+        The plan starts at the reference the last decision commanded, which lies in the shrunk
+        polygon, but the observation carries it in float32, so a reference the last plan put on
+        the bound ``B`` comes back up to about 4e-9 m outside it; the plateau solution assumes
+        ``p_ref(k)`` inside and would find no plateau start there. A reference farther out (the
+        preview command can leave one anywhere in the margin band) is kept. Unchanged (the same
+        object) when no reference is that near outside."""
+        lo, hi = sit.polygon_lo + self.margin, sit.polygon_hi - self.margin
+        # only rounding is removed: a reference farther out than _REF_TOL is a different problem
+        near = ((sit.p_ref < lo) & (sit.p_ref >= lo - _REF_TOL)) | ((sit.p_ref > hi) & (sit.p_ref <= hi + _REF_TOL))
+        if not near.any():
+            return sit
+        return dataclasses.replace(sit, p_ref=np.where(near, np.minimum(np.maximum(sit.p_ref, lo), hi), sit.p_ref))
+
+    def _costs(self, sit: Situation) -> dict:
+        """Active sets (0) and (1) for every triple (n, 2, S): ``cost`` and ``feasible`` as in
+        :meth:`plan` where one of them is feasible; elsewhere ``cost`` is the optimum with the
+        landing limits alone, a lower bound of the constrained optimum (up to rounding). Also
+        the thesis tables' ``q`` (and ``qf``, its flat view), ``r``, ``kappa``, ``free_ok``, the
+        grid size ``k`` and ``sit`` (for :meth:`_planes`). Active set (1) is evaluated only where
+        the free landing breaks a limit."""
+        q, j2, _, kappa = self._solve(sit, None)
+        land_ok = (q[:, :, 1] >= -_TOL) & (q[:, :, 3] >= -_TOL)
+        free_ok = (q[:, :, 0] >= self.margin) & (q[:, :, 2] >= self.margin) & land_ok
+        base = {
+            "q": q,
+            "qf": q.reshape(-1),
+            "k": q.shape[-1],
+            "r": q[:, :, 6],
+            "kappa": kappa,
+            "free_ok": free_ok,
+            "sit": sit,
+        }
+        cost, feasible = j2, free_ok.copy()
+        t = np.flatnonzero(~land_ok)
+        if t.size:
+            _, _, inside, cost1 = self._limited(base, t)
+            cost.reshape(-1)[t] = cost1
+            feasible.reshape(-1)[t] = inside
+        base.update(cost=cost, feasible=feasible)
+        return base
+
+    def _kinds01(self, base: dict, t: np.ndarray) -> dict:
+        """``kind``, ``delta``, ``x`` and ``landing`` of active set (0) or (1) at the triples
+        ``t`` (flat indices into ``(n, 2, S)``, any shape)."""
+        free_ok = base["free_ok"].reshape(-1)[t]
+        qi, p, _ = self._at(base, t)
+        landing, kappa = base["qf"][qi + 4 * base["k"]], base["kappa"].reshape(-1)[t]
+        if not free_ok.all():
+            landing1, kappa1, _, _ = self._limited(base, t)
+            landing, kappa = np.where(free_ok, landing, landing1), np.where(free_ok, kappa, kappa1)
+        return {
+            "kind": np.where(free_ok, 0, 1),
+            "delta": landing - np.take(base["sit"].landing_nominal, p),
+            "x": -kappa,
+            "landing": landing,
+        }
+
+    @staticmethod
+    def _planes(base: dict) -> np.ndarray:
+        """Per plane row ``2 env + plane`` (built on first use): landing limits, nominal landing,
+        polygon bounds and ``p_ref`` (m)."""
+        if "planes" not in base:
+            sit = base["sit"]
+            fields = (sit.landing_lo, sit.landing_hi, sit.landing_nominal, sit.polygon_lo, sit.polygon_hi, sit.p_ref)
+            base["planes"] = np.stack(fields, axis=-1).reshape(-1, len(fields))
+        return base["planes"]
+
+    def _last_ok(self, i: np.ndarray, s: np.ndarray, data: dict) -> np.ndarray:
+        """Whether the plateau solution from sample ``i`` (``i*``) has its last rate
+        ``u'_{i*-1}`` of the drive's sign, for the triples of ``data`` (candidates ``s``)."""
+        e1, e2, c1, c2 = self._last_rate_flat[s * self._smax + (i - 1)].T
+        r, d, b = data["r"], data["d"], data["b"]
+        delta = np.minimum(np.maximum(e1 * r + e2 * d, data["d_lo"]), data["d_hi"])
+        last = c1 * (-r - b * delta) + c2 * d
+        return data["sigma"] * last >= -_RATE_TOL
 
     def _plateau_at(self, i: np.ndarray, s: np.ndarray, data: dict) -> dict:
         """The plateau solution from sample ``i`` (``i*``, int array) for candidates ``s``."""
         ist = i.astype(float)
-        tab = self._plateau_stack[s, i]  # (T, 6): A1, A0, det, a_last, a_first, H-free
+        tab = self._plateau_stack[s, i]  # (T, 5): A1, A0, det, a_last, a_first
         a1, a0, det = tab[:, 0], tab[:, 1], tab[:, 2]
         r, b, d = data["r"], data["b"], data["d"]
         delta_free = -self.alpha * b * (ist * r + a0 * d) / (self.alpha * b * b * ist + self.beta * det)
@@ -230,109 +370,181 @@ class ThesisConstrainedController(ThesisController):
         cost = self.alpha * np.where(one, d * d, x * t + y * d) + self.beta * delta * delta
         return {"x": x, "y": y, "delta": delta, "cost": cost, "last_ok": last_ok, "feasible": feasible}
 
-    def _plateau_solve(self, sit: Situation, out: dict, need: np.ndarray, r: np.ndarray) -> None:
-        """Active set (2) (or the extreme plan) for the triples ``need`` (n, 2, S), in place.
+    def _triples(self, base: dict, t: np.ndarray) -> dict:
+        """What the plateau and the extreme plan of the triples ``t`` (flat indices into
+        ``(n, 2, S)``) read, with ``drive``: the extreme plan's residual times the drive's sign
+        (m; > 0: no plan of that plane and candidate meets (3.14) inside the limits)."""
+        qi, p, c = self._at(base, t)
+        rr = base["qf"][qi + 6 * base["k"]]
+        planes = self._planes(base)[p]
+        l_lo, l_hi, m_nom = planes[:, 0], planes[:, 1], planes[:, 2]
+        sigma = np.where(rr < 0.0, -1.0, 1.0)
+        up = sigma > 0
+        bound = np.where(up, planes[:, 4] - self.margin, planes[:, 3] + self.margin)
+        d_lim = np.where(up, l_hi, l_lo) - m_nom  # to the drive-side landing limit
+        b = self._b[c]
+        gap = bound - planes[:, 5]
+        # the extreme plan: every current-step sample on B, the landing on its drive-side limit
+        extreme = rr + self._p_s[c] * gap + b * d_lim
+        return {
+            "s": self._grid[c],
+            "r": rr,
+            "b": b,
+            "d": gap / self.config.dt,
+            "sigma": sigma,
+            "d_lo": np.minimum(l_lo - m_nom, 0.0),
+            "d_hi": np.maximum(l_hi - m_nom, 0.0),
+            "d_lim": d_lim,
+            "m_nom": m_nom,
+            "l_lo": l_lo,
+            "l_hi": l_hi,
+            "drive": sigma * extreme,
+        }
+
+    def _plateau_solve(self, data: dict) -> dict:
+        """Active set (2), or the extreme plan where it is infeasible, for the triples of
+        ``data`` (:meth:`_triples`): per triple ``feasible``, ``kind`` (2 / 3), ``plateau``,
+        ``cost``, ``violation``, ``delta``, ``x``, ``y`` and ``landing`` as in :meth:`plan`.
 
         The plateau starts ``i*`` whose rates all have the drive's sign form an interval of
         ``1 .. s`` and the cost falls as ``i*`` grows, so the optimum is the largest of them; it
-        is also the largest ``i*`` whose *last* rate has the drive's sign, which is evaluated
-        for every ``i*`` at once from tabulated coefficients (the tests check the result
-        against a generic QP solver)."""
-        e, pl, c = np.nonzero(need)
-        s = self._grid[c]
-        rr = r[e, pl, c]
-        sigma = np.where(rr < 0.0, -1.0, 1.0)
-        up = sigma > 0
-        bound = np.where(up, sit.polygon_hi[e, pl] - self.margin, sit.polygon_lo[e, pl] + self.margin)
-        m_nom = sit.landing_nominal[e, pl]
-        lim = np.where(up, sit.landing_hi[e, pl], sit.landing_lo[e, pl])  # drive-side landing limit
-        data = {
-            "r": rr,
-            "b": self._b[c],
-            "d": (bound - sit.p_ref[e, pl]) / self.config.dt,
-            "sigma": sigma,
-            "d_lo": np.minimum(sit.landing_lo[e, pl] - m_nom, 0.0),
-            "d_hi": np.maximum(sit.landing_hi[e, pl] - m_nom, 0.0),
-        }
-        lo = np.empty_like(s)
-        i_grid = np.arange(1, self._last_rate.shape[2] + 1)
-        for start in range(0, s.size, _CHUNK):  # every i* at once, in chunks to bound the memory
-            part = slice(start, start + _CHUNK)
-            e1, e2, c1, c2 = self._last_rate[:, s[part]]  # (T, smax) each
-            r_, d_, b_ = data["r"][part, None], data["d"][part, None], data["b"][part, None]
-            delta = np.minimum(np.maximum(e1 * r_ + e2 * d_, data["d_lo"][part, None]), data["d_hi"][part, None])
-            last = c1 * (-r_ - b_ * delta) + c2 * d_
-            ok = (data["sigma"][part, None] * last >= -_RATE_TOL) & (i_grid <= s[part, None])
-            lo[part] = np.maximum(np.where(ok, i_grid, 0).max(axis=1), 1)
+        is also the largest ``i*`` whose *last* rate has the drive's sign. Those ``i*`` form a
+        prefix of ``1 .. s`` (checked by a test over every ``i*`` of random triples), so the
+        largest is found by bisection: ``ceil(log2 s)`` elementwise passes over the triples
+        (the tests compare the result with a generic QP solver). Each triple's numbers depend
+        on that triple alone."""
+        s = data["s"]
+        lo, hi = np.ones_like(s), s.copy()  # invariant: the largest valid i* lies in [lo, hi]
+        while True:
+            open_ = lo < hi
+            if not open_.any():
+                break
+            mid = (lo + hi + 1) // 2
+            ok = self._last_ok(np.where(open_, mid, lo), s, data)
+            lo = np.where(open_ & ok, mid, lo)
+            hi = np.where(open_ & ~ok, mid - 1, hi)
         best = self._plateau_at(lo, s, data)
         feasible = best["feasible"]
-        d_lim = lim - m_nom
-        # the extreme plan (every sample on B, landing on its drive-side limit) where infeasible
-        extreme = rr + self._p_s[c] * (bound - sit.p_ref[e, pl]) + self._b[c] * d_lim
-        sel = (e, pl, c)
-        out["feasible"][sel] = feasible
-        out["kind"][sel] = np.where(feasible, 2, 3)
-        out["plateau"][sel] = np.where(feasible, lo, 1)
-        out["cost"][sel] = np.where(feasible, best["cost"], self.alpha * data["d"] ** 2 + self.beta * d_lim**2)
-        out["violation"][sel] = np.where(feasible, 0.0, np.maximum(sigma * extreme, 0.0))
+        d, d_lim = data["d"], data["d_lim"]
         delta = np.where(feasible, best["delta"], d_lim)
-        out["delta"][sel] = delta
-        out["x"][sel] = np.where(feasible, best["x"], 0.0)
-        out["y"][sel] = np.where(feasible, best["y"], data["d"])
-        inside = np.clip(m_nom + delta, sit.landing_lo[e, pl], sit.landing_hi[e, pl])
-        out["landing"][sel] = np.where(feasible, inside, lim)
+        inside = np.minimum(np.maximum(data["m_nom"] + delta, data["l_lo"]), data["l_hi"])
+        return {
+            "feasible": feasible,
+            "kind": np.where(feasible, 2, 3),
+            "plateau": np.where(feasible, lo, 1),
+            "cost": np.where(feasible, best["cost"], self.alpha * d * d + self.beta * d_lim * d_lim),
+            "violation": np.maximum(data["drive"], 0.0),
+            "delta": delta,
+            "x": np.where(feasible, best["x"], 0.0),
+            "y": np.where(feasible, best["y"], d),
+            "landing": np.where(feasible, inside, data["m_nom"] + d_lim),
+        }
 
     # ------------------------------------------------------------------ decision
     def act(self, sit: Situation) -> np.ndarray:
-        """One decision per env: the feasible candidate of least cost (else the least violating)."""
+        """One decision per env: the feasible candidate of least cost (else the least violating).
+
+        Equals the argmin over :meth:`plan`'s every candidate (ties: the shortest), but solves
+        the polygon plateau (the costly part) only where it can matter: not where the extreme
+        plan shows a plane infeasible, nor for a candidate whose landing-limited cost (a lower
+        bound, :meth:`_costs`) exceeds that of a candidate already feasible without the
+        polygon; the chosen candidate's planes are then solved in full."""
+        check_remaining_bounds(sit)
         lo, hi = sit.remaining_lo[:, None], sit.remaining_hi[:, None]
-        if (lo > hi).any():
-            raise ValueError("remaining_lo exceeds remaining_hi: no step duration is allowed")
-        sol = self.plan(sit)
-        n = sit.x.shape[0]
+        sit = self._start_inside(sit)
+        base = self._costs(sit)
+        plain = base["feasible"]  # active sets (0) / (1)
+        cost, feasible = base["cost"].copy(), plain.copy()
         allowed = (self._grid >= lo) & (self._grid <= hi)
-        total = sol["cost"].sum(axis=1)
+        extra = 0.0
         if self.duration_weight:
             change = (self._grid - sit.remaining[:, None]) * self.config.dt
-            total = total + self.duration_weight * change * change
-        feasible = sol["feasible"].all(axis=1) & allowed
-        violation = sol["violation"].sum(axis=1)
-        any_ok = feasible.any(axis=1)
+            extra = self.duration_weight * change * change
+        violation = np.zeros(cost.shape)
+        bound = cost.sum(axis=1) + extra  # exact where both planes are feasible
+        both = plain.all(axis=1) & allowed
+        upper = np.where(both, bound, np.inf).min(axis=1)
+        upper = upper + 1e-9 * upper  # the bound holds up to rounding: keep near-ties
+        contender = allowed & ~both & (bound <= upper[:, None])  # all allowed ones where none is feasible
+        t = np.flatnonzero(~plain & contender[:, None, :]) if contender.any() else np.empty(0, np.int64)
+        if t.size:
+            data = self._triples(base, t)
+            violation.reshape(-1)[t] = np.maximum(data["drive"], 0.0)
+            possible = plain.copy()
+            possible.reshape(-1)[t] = data["drive"] <= _TOL  # every feasible plane is among these
+            k = base["k"]
+            env_candidate = (t // (2 * k)) * k + t % k
+            solve = (possible.all(axis=1) & contender).reshape(-1)[env_candidate]
+            if solve.any():
+                res = self._plateau_solve({key: v[solve] for key, v in data.items()})
+                cost.reshape(-1)[t[solve]] = res["cost"]
+                feasible.reshape(-1)[t[solve]] = res["feasible"]
+        total = cost.sum(axis=1) + extra
+        ok = feasible.all(axis=1) & allowed
+        total_violation = violation.sum(axis=1)
+        any_ok = ok.any(axis=1)
         best = np.where(
             any_ok,
-            np.where(feasible, total, np.inf).argmin(axis=1),
-            np.where(allowed, violation, np.inf).argmin(axis=1),
+            np.where(ok, total, np.inf).argmin(axis=1),
+            np.where(allowed, total_violation, np.inf).argmin(axis=1),
         )
-        rows = np.arange(n)
-        pick = {key: v[rows, :, best] for key, v in sol.items() if key != "q"}  # (n, 2)
-        q = sol["q"][rows, :, :, best]  # (n, 2, 7)
+        rows = np.arange(sit.x.shape[0])
         s_best = self._grid[best]
-        landing = pick["landing"]
-        # thesis's mapping where no constraint is active (bit for bit), the law on the plan elsewhere
-        u_free = q[:, :, 5] + self._grid_factors[6, best][:, None] * (landing - q[:, :, 4])
+        chosen = (2 * rows[:, None] + np.arange(2)) * base["k"] + best[:, None]  # (n, 2) flat triples
+        pick = self._kinds01(base, chosen)
+        pick["y"] = np.zeros_like(pick["x"])
+        pick["plateau"] = np.broadcast_to(s_best[:, None], pick["x"].shape).copy()
+        chosen_cost = cost.reshape(-1)[chosen]  # (n, 2), a copy
+        outside = ~plain.reshape(-1)[chosen]
+        if outside.any():  # the chosen candidate's planes outside active sets (0) / (1), in full
+            res = self._plateau_solve(self._triples(base, chosen[outside]))
+            for key in ("kind", "delta", "x", "y", "landing", "plateau"):
+                pick[key][outside] = res[key]
+            chosen_cost[outside] = res["cost"]  # planes act left unsolved (envs without a feasible candidate)
+        if self.zmp_command == "reference":
+            u = self._to_reference(sit, pick, s_best)
+        else:
+            u = self._preview(sit, base["q"][rows, :, :, best], pick, best, s_best)
+        self._choice = {
+            "remaining_cycles": s_best,
+            "landing": pick["landing"],
+            "cost": chosen_cost.sum(axis=1) + (extra[rows, best] if self.duration_weight else 0.0),
+            "feasible": any_ok,
+            "n_feasible": ok.sum(axis=1),
+            "violation": total_violation[rows, best],
+            "kind": pick["kind"],
+            "plateau": pick["plateau"],
+        }
+        return self.assemble(u, pick["landing"], s_best)
+
+    def _to_reference(self, sit: Situation, pick: dict, s_best: np.ndarray) -> np.ndarray:
+        """``zmp_command="reference"``: the rate that puts the next ZMP on the plan's next
+        reference ``p_ref(k) + dt u'_0`` (m/s); written as ``thesis``'s ``command="reference"``
+        where the rates are ``-kappa a_j`` (kinds 0/1), so the two agree bit for bit there."""
+        dt = self.config.dt
+        first = dt * self.sums.P[s_best][:, None]  # a_0
+        x, y = pick["x"], pick["y"]
+        step = np.where(pick["kind"] <= 1, -(dt * -x * first), dt * (x * first + y))
+        return (sit.p_ref + step - sit.x[:, :, 2]) / dt
+
+    def _preview(self, sit: Situation, q: np.ndarray, pick: dict, best: np.ndarray, s_best: np.ndarray) -> np.ndarray:
+        """``zmp_command="preview"``: the preview law (3.8) on the chosen plan (m/s); ``thesis``'s
+        mapping where no constraint is active (bit for bit)."""
+        u_free = q[:, :, 5] + self._grid_factors[6, best][:, None] * (pick["landing"] - q[:, :, 4])
         z = self.linear(sit)
         direct = (z * self._direct[s_best][:, None, :]).sum(axis=-1)
         i_st = pick["plateau"]
         s2 = np.broadcast_to(s_best[:, None], i_st.shape)
         rates = pick["x"] * self._plateau["H1"][s2, i_st] + pick["y"] * self._plateau["H0"][s2, i_st]
         u_plan = direct + rates + self._grid_factors[6, best][:, None] * pick["delta"]
-        u = np.where(pick["kind"] == 0, u_free, u_plan)
-        self._choice = {
-            "remaining_cycles": s_best,
-            "landing": landing,
-            "cost": total[rows, best],
-            "feasible": any_ok,
-            "n_feasible": feasible.sum(axis=1),
-            "violation": violation[rows, best],
-            "kind": pick["kind"],
-            "plateau": i_st,
-        }
-        return self.assemble(u, landing, s_best)
+        return np.where(pick["kind"] == 0, u_free, u_plan)
 
     @property
     def last_info(self) -> dict:
         """Diagnostics of the last decision, per env: ``remaining_cycles``, ``landing`` (m),
-        ``cost``, ``feasible`` (a candidate met every constraint), ``n_feasible`` candidates,
+        ``cost``, ``feasible`` (a candidate met every constraint), ``n_feasible`` (candidates
+        shown feasible: those feasible without the polygon and those solved; :meth:`act` leaves
+        unsolved the candidates its lower bound excludes, so this is a lower bound of the count),
         ``violation`` (m, the chosen candidate's), and per plane ``kind`` (active set, see
         :meth:`plan`) and ``plateau`` (``i*``)."""
         return {} if self._choice is None else dict(self._choice)

@@ -14,7 +14,8 @@ the planners' options; a profile (``text``, ``best-fit``) is a whole combination
 
 Outputs in ``out``: ``table_5_1.csv/.md`` (single-cycle), ``table_5_2.csv/.md`` (multi-cycle):
 one row per column of the thesis's tables (``without_disturbance``, ``thesis``,
-``nishiwaki_kagami``, ``urata``) describing the step during which the disturbance starts as
+``nishiwaki_kagami``, ``urata``), then ``thesis_constrained`` (:data:`REPORTED`; not in the
+thesis, so without published cells in ``comparison.md`` and outside the distance), describing the step during which the disturbance starts as
 executed at touchdown (support foot, duration ms, sagittal and lateral step size mm — the landing
 offset relative to the support foot), plus whether the ZMP stayed inside and when it left;
 ``table_5_3.csv/.md`` (success counts per sigma); PNG figures in the manner of Figs. 5.1-5.8;
@@ -49,9 +50,12 @@ from nao_balance_env.harness.readings import Readings
 from nao_balance_env.harness.rollout import run_batch
 from nao_balance_env.harness.thesis_tables import comparison_markdown
 
-__all__ = ["reproduce_thesis", "step_row", "random_successes", "sec44_specs", "sec44_rows", "SEC44_CASES"]
+__all__ = ["REPORTED", "reproduce_thesis", "step_row", "random_successes", "sec44_specs", "sec44_rows", "SEC44_CASES"]
 
 _DISTURBANCE_TIME = 2.36  # s, Sec. 5.1
+REPORTED: tuple[str, ...] = (*ctl.PLANNERS, "thesis_constrained")
+"""The planners of the reproduced tables: the thesis's three, then the constrained optimiser
+(not in the thesis: its columns have no published counterpart and no part in the distance)."""
 SEC44_CASES = {
     "sagittal": {"com": (0.011, 0.0), "com_vel": (0.1, 0.0)},
     "lateral": {"com": (0.0, 0.010), "com_vel": (0.0, 0.05)},
@@ -126,7 +130,7 @@ def deterministic_rows(suite_name: str, config: BalanceConfig, seed: int, readin
 
 def _deterministic(suite_name: str, config: BalanceConfig, seed: int, readings: Readings | None = None):
     readings = readings or Readings()
-    return deterministic_rows(suite_name, config, seed, readings, ("without_disturbance", *ctl.PLANNERS), record=True)
+    return deterministic_rows(suite_name, config, seed, readings, ("without_disturbance", *REPORTED), record=True)
 
 
 def sec44_specs(readings: Readings | None = None, scale: float = 1.0) -> dict:
@@ -231,7 +235,7 @@ def _plot_success(counts: dict, episodes: int, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 4))
-    for name in ctl.PLANNERS:
+    for name in REPORTED:
         sig = sorted(counts[name])
         ax.plot([s * 1e3 for s in sig], [counts[name][s] for s in sig], marker="o", label=name)
     ax.set_xlabel("sigma of CoM and ZMP errors (mm)")
@@ -258,7 +262,7 @@ def reproduce_thesis(
     readings: Readings | None = None,
     profile: str | None = None,
 ) -> dict:
-    """Run the three Sec. 5.1 protocols with the three planners and write tables and figures.
+    """Run the three Sec. 5.1 protocols with the planners of :data:`REPORTED` and write tables and figures.
 
     Args:
         out: output directory.
@@ -285,7 +289,7 @@ def reproduce_thesis(
     readings = readings or Readings()
     extra = () if readings == Readings() else (readings.as_dict(),)
     t0 = time.perf_counter()
-    tasks = [(name, float(s), int(episodes), int(seed), None, *extra) for s in sigmas for name in ctl.PLANNERS]
+    tasks = [(name, float(s), int(episodes), int(seed), None, *extra) for s in sigmas for name in REPORTED]
     sweep = [float(b) for b in (beta_sweep or ())]
     tasks += [("thesis", 0.003, int(episodes), int(seed), b, *extra) for b in sweep]
 
@@ -312,7 +316,7 @@ def reproduce_thesis(
     finally:
         bar.close()
     tables.update(_random_tables(out, results, sigmas, episodes))
-    tables["sec_4_4"] = sec44_rows(config, readings, ctl.PLANNERS)
+    tables["sec_4_4"] = sec44_rows(config, readings, REPORTED)
     tables["fig_5_6"] = nk_at_2400(config, readings)
     _write_table(out / "sec_4_4", tables["sec_4_4"], list(tables["sec_4_4"][0]), "Sec. 4.4 cases at 1x")
     title = (
@@ -384,7 +388,7 @@ def nk_at_2400(config: BalanceConfig, readings: Readings) -> dict:
 
 def _random_tables(out: Path, results: list, sigmas, episodes: int) -> dict:
     """Table 5.3 (successes per sigma), Fig. 5.8 and the optional beta sweep from the workers' results."""
-    counts = {name: {} for name in ctl.PLANNERS}
+    counts = {name: {} for name in REPORTED}
     sweep_rows = []
     for name, sigma, beta, k in results:
         if beta is None:
@@ -399,12 +403,12 @@ def _random_tables(out: Path, results: list, sigmas, episodes: int) -> dict:
                     "episodes": int(episodes),
                 }
             )
-    rows_53 = [{"sigma_mm": round(s * 1e3, 6), **{n: counts[n][float(s)] for n in ctl.PLANNERS}} for s in sigmas]
+    rows_53 = [{"sigma_mm": round(s * 1e3, 6), **{n: counts[n][float(s)] for n in REPORTED}} for s in sigmas]
     tables = {"5_3": rows_53}
     _write_table(
         out / "table_5_3",
         rows_53,
-        ["sigma_mm", *ctl.PLANNERS],
+        ["sigma_mm", *REPORTED],
         f"Table 5.3 - multiple-cycle random disturbance, successes out of {episodes}",
     )
     _plot_success(counts, episodes, out / "fig_5_8_success_vs_sigma.png")

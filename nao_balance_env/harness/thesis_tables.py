@@ -103,6 +103,8 @@ def _deterministic_section(lines: list, tables: dict, table: str) -> None:
     lines += [f"### {title}", "", "| column | quantity | published | reproduced |", "|---|---|---:|---:|"]
     for row in tables[table]:
         name = row["controller"]
+        if name not in pub:  # a planner the thesis does not have (e.g. thesis_constrained)
+            continue
         ref = pub[name]
         for key in ("support_foot", *SCALES):
             lines.append(f"| {name} | {key} | {_fmt(ref[key])} | {_fmt(row[key])} |")

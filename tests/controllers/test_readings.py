@@ -122,7 +122,7 @@ def test_constant_following_steps_model():
     for _ in range(230):
         sim.step(nominal.predict(sim.observe())[0])
     obs = sim.observe()
-    for name in ("thesis", "nishiwaki_kagami", "urata"):
+    for name in ("thesis", "nishiwaki_kagami", "urata", "thesis_constrained"):
         const = controllers.make(name, CFG, following_steps="constant")
         alt = controllers.make(name, CFG)
         off_c = const.decode(obs.astype(float)).offsets

@@ -185,15 +185,17 @@ def test_last_sample_alone_does_not_suffice():
     assert res.x[0] > 0 > res.x[s - 1]  # the rates change sign
 
 
-def test_equals_thesis_when_no_constraint_is_active():
+@pytest.mark.parametrize(("zmp_command", "command"), [("reference", "reference"), ("preview", "preview")])
+def test_equals_thesis_when_no_constraint_is_active(zmp_command, command):
     """Where no candidate's closed-form optimum breaks a constraint, the action is thesis's
-    bit for bit."""
+    (with the same command) bit for bit."""
     rng = np.random.default_rng(11)
     sit = _situation(rng, 400, spread=0.05)
     sit.p_ref[:] = 0.0
     sit.landing_lo[:] = -1.0
     sit.landing_hi[:] = 1.0
-    mine, theirs = ThesisConstrainedController(CFG), controllers.ThesisController(CFG)
+    mine = ThesisConstrainedController(CFG, zmp_command=zmp_command)
+    theirs = controllers.ThesisController(CFG, command=command)
     sol = mine.plan(sit)
     quiet = (sol["kind"] == 0).all(axis=(1, 2))
     assert quiet.sum() > 300
@@ -203,7 +205,7 @@ def test_equals_thesis_when_no_constraint_is_active():
     assert not np.array_equal(mine.act(loud), theirs.act(loud))
 
 
-def _observations(n_envs, cycles=60, sigma=0.004):
+def _observations(n_envs, cycles=60, sigma=0.004, driver=None):
     from nao_balance_env import EpisodeSpec, GaussianStateErrors
     from nao_balance_env.backends.lipm import LipmBatch
 
@@ -212,7 +214,7 @@ def _observations(n_envs, cycles=60, sigma=0.004):
         EpisodeSpec(gaussian_errors=(GaussianStateErrors(0, 400, sigma, 0.0, sigma, seed=i),)) for i in range(n_envs)
     ]
     sim.reset(specs)
-    ctl = controllers.make("thesis", CFG)
+    ctl = driver or controllers.make("thesis", CFG)
     for _ in range(cycles):
         sim.step(ctl.predict(sim.observe())[0])
     return sim.observe()
@@ -276,3 +278,110 @@ def test_evaluate_policy_on_lipm_env():
     ctl = controllers.make("thesis_constrained", env)
     mean, _ = evaluate_policy(ctl, env, n_eval_episodes=2)
     assert np.isfinite(mean)
+
+
+@pytest.mark.parametrize(("spread", "duration_weight"), [(0.3, 0.0), (1.5, 0.0), (1.5, 50.0), (4.0, 0.0)])
+def test_act_equals_the_argmin_over_every_candidate(spread, duration_weight):
+    """``act`` solves the plateau only where it can matter; its choice and its action equal
+    those from :meth:`plan`'s every candidate (feasible, infeasible and mixed batches)."""
+    rng = np.random.default_rng(int(spread * 10 + duration_weight))
+    sit = _situation(rng, 400, spread=spread)
+    sit.remaining_lo[:] = rng.integers(1, 20, 400)
+    sit.remaining_hi[:] = sit.remaining_lo + rng.integers(0, 30, 400)
+    ctl = ThesisConstrainedController(CFG, duration_weight=duration_weight)
+    action = ctl.act(sit)
+    info = ctl.last_info
+    sol = ctl.plan(sit)
+    allowed = (ctl._grid >= sit.remaining_lo[:, None]) & (ctl._grid <= sit.remaining_hi[:, None])
+    total = sol["cost"].sum(axis=1)
+    if duration_weight:
+        change = (ctl._grid - sit.remaining[:, None]) * CFG.dt
+        total = total + duration_weight * change * change  # act's association, for exact costs
+    ok = sol["feasible"].all(axis=1) & allowed
+    best = np.where(
+        ok.any(axis=1),
+        np.where(ok, total, np.inf).argmin(axis=1),
+        np.where(allowed, sol["violation"].sum(axis=1), np.inf).argmin(axis=1),
+    )
+    rows = np.arange(400)
+    np.testing.assert_array_equal(info["remaining_cycles"], ctl._grid[best])
+    np.testing.assert_array_equal(info["feasible"], ok.any(axis=1))
+    np.testing.assert_array_equal(info["kind"], sol["kind"][rows, :, best])
+    np.testing.assert_array_equal(action[:, 2:4], sol["landing"][rows, :, best])
+    pick = {key: sol[key][rows, :, best] for key in ("kind", "x", "y")}
+    start = ctl._start_inside(sit)  # the plan's start: p_ref(k) in the shrunk polygon
+    np.testing.assert_array_equal(action[:, 0:2], ctl._to_reference(start, pick, ctl._grid[best]))
+    np.testing.assert_array_equal(info["cost"], total[rows, best])
+    assert 0 < ok.any(axis=1).sum() < 400 or spread < 1.0  # mixed batches where it matters
+
+
+def test_plateau_starts_with_the_drive_sign_form_a_prefix():
+    """The bisection's premise: the ``i*`` whose last rate has the drive's sign are ``1 .. i_max``."""
+    rng = np.random.default_rng(5)
+    ctl = ThesisConstrainedController(CFG, margin=0.003)
+    sit = _situation(rng, 300, spread=2.0)
+    sit = ctl._start_inside(sit)
+    base = ctl._costs(sit)
+    t = np.flatnonzero(~base["feasible"])
+    data = ctl._triples(base, t)
+    s = data["s"]
+    checked = 0
+    for i in range(1, ctl._smax + 1):
+        ok = ctl._last_ok(np.minimum(np.full_like(s, i), s), s, data)
+        if i == 1:
+            previous = ok
+            continue
+        valid = i <= s
+        assert not np.any(ok & ~previous & valid), f"a gap before i* = {i}"
+        previous = np.where(valid, ok, previous)
+        checked += int(valid.sum())
+    assert t.size > 1000 and checked > 10000
+
+
+def test_reference_command_puts_the_next_zmp_inside_the_shrunk_polygon():
+    """With ``zmp_command="reference"`` the ZMP the control produces is the plan's next
+    reference: inside the polygon shrunk by the margin wherever a candidate is feasible."""
+    margin = 0.004
+    ctl = ThesisConstrainedController(CFG, margin=margin)
+    obs = _observations(200, cycles=40, sigma=0.003, driver=ctl)  # p_ref(k) in the shrunk polygon
+    sit = ctl.decode(obs.astype(np.float64))
+    action = ctl.act(sit)
+    p_next = sit.x[:, :, 2] + CFG.dt * action[:, 0:2]
+    feasible = ctl.last_info["feasible"]
+    inside = (p_next >= sit.polygon_lo + margin - 1e-12) & (p_next <= sit.polygon_hi - margin + 1e-12)
+    assert feasible.sum() > 150
+    assert inside[feasible].all()
+    preview = ThesisConstrainedController(CFG, margin=margin, zmp_command="preview").act(sit)
+    p_prev = sit.x[:, :, 2] + CFG.dt * preview[:, 0:2]
+    assert not ((p_prev >= sit.polygon_lo + margin) & (p_prev <= sit.polygon_hi - margin)).all()
+
+
+def test_bad_zmp_command():
+    with pytest.raises(ValueError, match="zmp_command must be one of"):
+        ThesisConstrainedController(CFG, zmp_command="direct")
+
+
+def test_a_reference_just_outside_the_shrunk_polygon_is_planned_from_its_bound():
+    """A reference the last plan put on the bound comes back through the float32 observation
+    up to ~1e-9 m outside it; planned from there the plateau would find no start and the planner
+    would take the extreme plan (a step at once in the closed-loop case that showed it)."""
+    rng = np.random.default_rng(13)
+    ctl = ThesisConstrainedController(CFG, margin=0.01)
+    sit = _situation(rng, 300, spread=1.0)
+    sit.p_ref[:, 1] = sit.polygon_lo[:, 1] + 0.01  # on the lateral bound B
+    on = ctl.act(sit)
+    info_on = ctl.last_info
+    sit.p_ref[:, 1] -= 1e-9  # 1 nm outside
+    off = ctl.act(sit)
+    np.testing.assert_array_equal(ctl.last_info["feasible"], info_on["feasible"])
+    np.testing.assert_array_equal(ctl.last_info["remaining_cycles"], info_on["remaining_cycles"])
+    np.testing.assert_allclose(off, on, rtol=0, atol=1e-6)
+    assert info_on["feasible"].sum() > 100 and (info_on["kind"][:, 1] == 2).sum() > 10
+
+
+@pytest.mark.parametrize("name", ["thesis_constrained", "thesis", "dcm_step_timing"])
+def test_reversed_remaining_bounds_name_the_env(name):
+    sit = _situation(np.random.default_rng(0), 5)
+    sit.remaining_lo[3], sit.remaining_hi[3] = 20, 10
+    with pytest.raises(ValueError, match="remaining_lo = 20 exceeds remaining_hi = 10 cycles in env 3"):
+        controllers.make(name, CFG).act(sit)

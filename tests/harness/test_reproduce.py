@@ -82,11 +82,17 @@ def test_reproduce_writes_everything_and_ignores_worker_count(tmp_path):
     ):
         assert (out / f).stat().st_size > 0, f
     rows = list(csv.DictReader(open(out / "table_5_1.csv")))
-    assert [r["controller"] for r in rows] == ["without_disturbance", "thesis", "nishiwaki_kagami", "urata"]
+    assert [r["controller"] for r in rows] == [
+        "without_disturbance",
+        "thesis",
+        "nishiwaki_kagami",
+        "urata",
+        "thesis_constrained",
+    ]
     assert set(rows[0]) >= {"support_foot", "step_duration_ms", "step_size_sagittal_mm", "step_size_lateral_mm"}
     t53 = list(csv.DictReader(open(out / "table_5_3.csv")))
     assert [float(r["sigma_mm"]) for r in t53] == [3.0, 5.0]
-    assert all(0 <= int(r[n]) <= 12 for r in t53 for n in ("thesis", "nishiwaki_kagami", "urata"))
+    assert all(0 <= int(r[n]) <= 12 for r in t53 for n in ("thesis", "nishiwaki_kagami", "urata", "thesis_constrained"))
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["seed"] == 1 and "numpy" in manifest["versions"] and manifest["config"]["dt"] == 0.01
 
@@ -103,3 +109,31 @@ def test_thesis_beats_baselines_under_large_random_disturbance():
         for n in ("thesis", "nishiwaki_kagami", "urata")
     }
     assert wins["thesis"] > wins["nishiwaki_kagami"] and wins["thesis"] > wins["urata"], wins
+
+
+@pytest.mark.parametrize(("check", "remaining"), [("controlled", 14), ("disturbed", 21)])
+def test_constrained_optimiser_beats_both_baselines_at_3mm(check, remaining):
+    """``thesis_constrained`` (defaults) succeeds more often than the better of Nishiwaki-Kagami
+    and Urata at sigma = 3 mm (README: 808 vs 462 and 785 vs 397 of 1000; 200 episodes here)."""
+    suite = make_suite(
+        "thesis-random", seed=0, episodes=200, sigma=0.003, remaining_at_disturbance=remaining, zmp_check=check
+    )
+    wins = {
+        n: int(run_batch(controllers.make(n, CFG), CFG, suite.specs, suite.n_cycles, zmp_check=check).success.sum())
+        for n in ("thesis_constrained", "nishiwaki_kagami", "urata")
+    }
+    assert wins["thesis_constrained"] >= 1.3 * max(wins["nishiwaki_kagami"], wins["urata"]), wins
+
+
+@pytest.mark.parametrize("readings", [{}, {"zmp_check": "disturbed", "remaining_at_disturbance": 21}])
+def test_constrained_optimiser_keeps_the_zmp_inside_table_5_2_and_sec_4_4(readings):
+    """Table 5.2's multi-cycle case and both Sec. 4.4 cases at 1x: ``thesis_constrained`` stays up."""
+    from nao_balance_env.harness.readings import Readings
+    from nao_balance_env.harness.reproduce import deterministic_rows, sec44_rows
+
+    rd = Readings(**readings)
+    rows, _ = deterministic_rows("thesis-multi", CFG, 0, rd, ["thesis_constrained"])
+    assert rows[0]["zmp_stayed_inside"] and rows[0]["step_duration_ms"] > 250.0  # it lengthens the step
+    cases = sec44_rows(CFG, rd, ["thesis_constrained", "urata"])
+    assert all(r["zmp_stayed_inside"] for r in cases if r["controller"] == "thesis_constrained")
+    assert not all(r["zmp_stayed_inside"] for r in cases if r["controller"] == "urata")  # the cases bite
