@@ -281,19 +281,22 @@ class ThesisConstrainedController(ThesisController):
         preview command can leave one anywhere in the margin band) is kept. Unchanged (the same
         object) when no reference is that near outside."""
         lo, hi = sit.polygon_lo + self.margin, sit.polygon_hi - self.margin
+        if ((sit.p_ref >= lo) & (sit.p_ref <= hi)).all():
+            return sit
         # only rounding is removed: a reference farther out than _REF_TOL is a different problem
         near = ((sit.p_ref < lo) & (sit.p_ref >= lo - _REF_TOL)) | ((sit.p_ref > hi) & (sit.p_ref <= hi + _REF_TOL))
         if not near.any():
             return sit
         return dataclasses.replace(sit, p_ref=np.where(near, np.minimum(np.maximum(sit.p_ref, lo), hi), sit.p_ref))
 
-    def _costs(self, sit: Situation) -> dict:
+    def _costs(self, sit: Situation, allowed: np.ndarray | None = None) -> dict:
         """Active sets (0) and (1) for every triple (n, 2, S): ``cost`` and ``feasible`` as in
         :meth:`plan` where one of them is feasible; elsewhere ``cost`` is the optimum with the
         landing limits alone, a lower bound of the constrained optimum (up to rounding). Also
         the thesis tables' ``q`` (and ``qf``, its flat view), ``r``, ``kappa``, ``free_ok``, the
         grid size ``k`` and ``sit`` (for :meth:`_planes`). Active set (1) is evaluated only where
-        the free landing breaks a limit."""
+        the free landing breaks a limit, and, given ``allowed`` (n, S), only for those candidates
+        (elsewhere ``cost`` and ``feasible`` are the free optimum's)."""
         q, j2, _, kappa = self._solve(sit, None)
         land_ok = (q[:, :, 1] >= -_TOL) & (q[:, :, 3] >= -_TOL)
         free_ok = (q[:, :, 0] >= self.margin) & (q[:, :, 2] >= self.margin) & land_ok
@@ -307,7 +310,7 @@ class ThesisConstrainedController(ThesisController):
             "sit": sit,
         }
         cost, feasible = j2, free_ok.copy()
-        t = np.flatnonzero(~land_ok)
+        t = np.flatnonzero(~land_ok if allowed is None else ~land_ok & allowed[:, None, :])
         if t.size:
             _, _, inside, cost1 = self._limited(base, t)
             cost.reshape(-1)[t] = cost1
@@ -452,23 +455,25 @@ class ThesisConstrainedController(ThesisController):
         check_remaining_bounds(sit)
         lo, hi = sit.remaining_lo[:, None], sit.remaining_hi[:, None]
         sit = self._start_inside(sit)
-        base = self._costs(sit)
-        plain = base["feasible"]  # active sets (0) / (1)
-        cost, feasible = base["cost"].copy(), plain.copy()
         allowed = (self._grid >= lo) & (self._grid <= hi)
+        base = self._costs(sit, allowed)
+        plain = base["feasible"]  # active sets (0) / (1), on the allowed candidates
+        cost, feasible = base["cost"], plain  # updated below where the plateau is solved
         extra = 0.0
         if self.duration_weight:
             change = (self._grid - sit.remaining[:, None]) * self.config.dt
             extra = self.duration_weight * change * change
-        violation = np.zeros(cost.shape)
         bound = cost.sum(axis=1) + extra  # exact where both planes are feasible
         both = plain.all(axis=1) & allowed
         upper = np.where(both, bound, np.inf).min(axis=1)
         upper = upper + 1e-9 * upper  # the bound holds up to rounding: keep near-ties
         contender = allowed & ~both & (bound <= upper[:, None])  # all allowed ones where none is feasible
-        t = np.flatnonzero(~plain & contender[:, None, :]) if contender.any() else np.empty(0, np.int64)
-        if t.size:
+        t = np.flatnonzero(~plain & contender[:, None, :]) if contender.any() else None
+        violation = None
+        total, ok = bound, both
+        if t is not None:
             data = self._triples(base, t)
+            violation = np.zeros(cost.shape)
             violation.reshape(-1)[t] = np.maximum(data["drive"], 0.0)
             possible = plain.copy()
             possible.reshape(-1)[t] = data["drive"] <= _TOL  # every feasible plane is among these
@@ -477,23 +482,24 @@ class ThesisConstrainedController(ThesisController):
             solve = (possible.all(axis=1) & contender).reshape(-1)[env_candidate]
             if solve.any():
                 res = self._plateau_solve({key: v[solve] for key, v in data.items()})
+                feasible = plain.copy()
                 cost.reshape(-1)[t[solve]] = res["cost"]
                 feasible.reshape(-1)[t[solve]] = res["feasible"]
-        total = cost.sum(axis=1) + extra
-        ok = feasible.all(axis=1) & allowed
-        total_violation = violation.sum(axis=1)
+                total = cost.sum(axis=1) + extra
+                ok = feasible.all(axis=1) & allowed
         any_ok = ok.any(axis=1)
-        best = np.where(
-            any_ok,
-            np.where(ok, total, np.inf).argmin(axis=1),
-            np.where(allowed, total_violation, np.inf).argmin(axis=1),
-        )
+        best = np.where(ok, total, np.inf).argmin(axis=1)
         rows = np.arange(sit.x.shape[0])
+        chosen_violation = np.zeros(rows.size)
+        if not any_ok.all():  # the least violating candidate (every allowed one was examined)
+            total_violation = violation.sum(axis=1)
+            best = np.where(any_ok, best, np.where(allowed, total_violation, np.inf).argmin(axis=1))
+            chosen_violation = total_violation[rows, best]
         s_best = self._grid[best]
         chosen = (2 * rows[:, None] + np.arange(2)) * base["k"] + best[:, None]  # (n, 2) flat triples
         pick = self._kinds01(base, chosen)
         pick["y"] = np.zeros_like(pick["x"])
-        pick["plateau"] = np.broadcast_to(s_best[:, None], pick["x"].shape).copy()
+        pick["plateau"] = np.repeat(s_best[:, None], 2, axis=1)
         chosen_cost = cost.reshape(-1)[chosen]  # (n, 2), a copy
         outside = ~plain.reshape(-1)[chosen]
         if outside.any():  # the chosen candidate's planes outside active sets (0) / (1), in full
@@ -511,7 +517,7 @@ class ThesisConstrainedController(ThesisController):
             "cost": chosen_cost.sum(axis=1) + (extra[rows, best] if self.duration_weight else 0.0),
             "feasible": any_ok,
             "n_feasible": ok.sum(axis=1),
-            "violation": total_violation[rows, best],
+            "violation": chosen_violation,
             "kind": pick["kind"],
             "plateau": pick["plateau"],
         }
@@ -524,7 +530,9 @@ class ThesisConstrainedController(ThesisController):
         dt = self.config.dt
         first = dt * self.sums.P[s_best][:, None]  # a_0
         x, y = pick["x"], pick["y"]
-        step = np.where(pick["kind"] <= 1, -(dt * -x * first), dt * (x * first + y))
+        step = -(dt * -x * first)
+        if (pick["kind"] > 1).any():
+            step = np.where(pick["kind"] <= 1, step, dt * (x * first + y))
         return (sit.p_ref + step - sit.x[:, :, 2]) / dt
 
     def _preview(self, sit: Situation, q: np.ndarray, pick: dict, best: np.ndarray, s_best: np.ndarray) -> np.ndarray:
