@@ -199,11 +199,10 @@ class ThesisConstrainedController(ThesisController):
             e1, e2 = -self.alpha * b * i / den, -self.alpha * b * a0 / den
             c1 = np.where(det == 0.0, 0.0, (i * self._plateau["a_last"] - a0) / det)
             c2 = np.where(det == 0.0, 1.0, (a1 - a0 * self._plateau["a_last"]) / det)
-        self._last_rate = np.ascontiguousarray(np.stack([e1, e2, c1, c2], axis=0)[:, :, 1:])  # (4, smax+1, smax)
         self._smax = smax
-        # the same, one row (E1, E2, C1, C2) per (s, i*): row s * smax + (i* - 1)
-        self._last_rate_flat = np.ascontiguousarray(self._last_rate.reshape(4, -1).T)
-        for t in (*self._plateau.values(), self._plateau_stack, self._last_rate, self._last_rate_flat):
+        # one row (E1, E2, C1, C2) per (s, i*), i* = 1 .. smax: row s * smax + (i* - 1)
+        self._last_rate_flat = np.ascontiguousarray(np.stack([e1, e2, c1, c2], axis=-1)[:, 1:].reshape(-1, 4))
+        for t in (*self._plateau.values(), self._plateau_stack, self._last_rate_flat):
             t.setflags(write=False)
         self._b = rs.P[rs.n] - rs.P[self._grid]  # (S,)
         self._p_s = rs.P[self._grid]  # (S,): (3.14)'s weight of a constant current-step shift
@@ -371,7 +370,7 @@ class ThesisConstrainedController(ThesisController):
         first_ok = sg * (x * tab[:, 4] + y) >= -_RATE_TOL
         feasible = last_ok & first_ok & (~one | (delta == delta_free))  # i* = 1: (3.14) fixes m'
         cost = self.alpha * np.where(one, d * d, x * t + y * d) + self.beta * delta * delta
-        return {"x": x, "y": y, "delta": delta, "cost": cost, "last_ok": last_ok, "feasible": feasible}
+        return {"x": x, "y": y, "delta": delta, "cost": cost, "feasible": feasible}
 
     def _triples(self, base: dict, t: np.ndarray) -> dict:
         """What the plateau and the extreme plan of the triples ``t`` (flat indices into
@@ -492,7 +491,7 @@ class ThesisConstrainedController(ThesisController):
         rows = np.arange(sit.x.shape[0])
         chosen_violation = np.zeros(rows.size)
         if not any_ok.all():  # the least violating candidate (every allowed one was examined)
-            total_violation = violation.sum(axis=1)
+            total_violation = np.zeros(allowed.shape) if violation is None else violation.sum(axis=1)
             best = np.where(any_ok, best, np.where(allowed, total_violation, np.inf).argmin(axis=1))
             chosen_violation = total_violation[rows, best]
         s_best = self._grid[best]
