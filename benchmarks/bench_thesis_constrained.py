@@ -99,33 +99,47 @@ def successes(task) -> list[int]:
     return out
 
 
+PROTOCOL_KEYS = [f"{check}/{rem}" for check, rem in PROTOCOLS]
+"""The protocols' names in the reports."""
+
+
+def run_protocols(combos: list, episodes: int, seed: int, workers: int, desc: str) -> tuple[list, dict]:
+    """Successes of every ``(name, params)`` of ``combos`` on every protocol (a progress bar per
+    run), one list of 5 counts per protocol, in ``combos``' order; and the better of
+    Nishiwaki-Kagami and Urata per protocol (both must be among ``combos`` with ``{}``)."""
+    tasks = [(name, params, check, rem, episodes, seed) for name, params in combos for check, rem in PROTOCOLS]
+    with tqdm(total=len(tasks), desc=desc, unit="run") as bar:
+        counts = iter(map_tasks(successes, tasks, workers=workers, bar=bar))
+    cells = [{k: next(counts) for k in PROTOCOL_KEYS} for _ in combos]
+    base = {name: c for (name, params), c in zip(combos, cells, strict=True) if not params}
+    better = {k: np.maximum(base["nishiwaki_kagami"][k], base["urata"][k]).tolist() for k in PROTOCOL_KEYS}
+    return cells, better
+
+
+def beats(cells: dict, better: dict) -> bool:
+    """At least as many successes as the better baseline in every (protocol, sigma) cell."""
+    return all(np.all(np.asarray(cells[k]) >= better[k]) for k in PROTOCOL_KEYS)
+
+
 def search(margins: list[float], episodes: int, seed: int, workers: int) -> dict:
     """Every (margin, command) on every protocol next to the two baselines; the rule's winner."""
     combos = [("nishiwaki_kagami", {}), ("urata", {})] + [
         ("thesis_constrained", {"margin": m, "zmp_command": c}) for c, m in itertools.product(ZMP_COMMANDS, margins)
     ]
-    tasks = [(name, params, check, rem, episodes, seed) for name, params in combos for check, rem in PROTOCOLS]
     t0 = time.perf_counter()
-    with tqdm(total=len(tasks), desc="search", unit="run") as bar:
-        counts = map_tasks(successes, tasks, workers=workers, bar=bar)
-    by = {}
-    for (name, params, check, rem, _, _), c in zip(tasks, counts, strict=True):
-        by.setdefault((name, json.dumps(params, sort_keys=True)), {})[f"{check}/{rem}"] = c
-    keys = [f"{check}/{rem}" for check, rem in PROTOCOLS]
-    better = {k: np.maximum(by[("nishiwaki_kagami", "{}")][k], by[("urata", "{}")][k]).tolist() for k in keys}
-    rows = []
-    for name, params in combos[2:]:
-        cells = by[(name, json.dumps(params, sort_keys=True))]
-        wins = all(np.all(np.asarray(cells[k]) >= better[k]) for k in keys)
-        rows.append({**params, "counts": cells, "total": int(sum(sum(cells[k]) for k in keys)), "beats_both": wins})
+    cells, better = run_protocols(combos, episodes, seed, workers, "search")
+    rows = [
+        {**params, "counts": c, "total": int(sum(sum(c[k]) for k in PROTOCOL_KEYS)), "beats_both": beats(c, better)}
+        for (_, params), c in zip(combos[2:], cells[2:], strict=True)
+    ]
     ok = [r for r in rows if r["beats_both"]]
     winner = max(ok, key=lambda r: (r["total"], -r["margin"])) if ok else None
     return {
         "seed": seed,
         "episodes_per_sigma": episodes,
         "sigmas_m": list(THESIS_SIGMAS),
-        "protocols": keys,
-        "baselines": {n: by[(n, "{}")] for n in ("nishiwaki_kagami", "urata")},
+        "protocols": PROTOCOL_KEYS,
+        "baselines": {"nishiwaki_kagami": cells[0], "urata": cells[1]},
         "better_baseline": better,
         "combinations": rows,
         "rule": "among combinations >= the better baseline in every (protocol, sigma) cell, the most successes "
@@ -141,24 +155,18 @@ COMPARED = ("thesis_constrained", "thesis", "nishiwaki_kagami", "urata", "dcm_st
 
 def compare(episodes: int, seed: int, workers: int) -> dict:
     """Every planner of :data:`COMPARED` with its defaults on every protocol (Table 5.3's sigmas)."""
-    tasks = [(name, {}, check, rem, episodes, seed) for name in COMPARED for check, rem in PROTOCOLS]
     t0 = time.perf_counter()
-    with tqdm(total=len(tasks), desc="compare", unit="run") as bar:
-        counts = map_tasks(successes, tasks, workers=workers, bar=bar)
-    table = {}
-    for (name, _, check, rem, _, _), c in zip(tasks, counts, strict=True):
-        table.setdefault(name, {})[f"{check}/{rem}"] = c
-    keys = [f"{check}/{rem}" for check, rem in PROTOCOLS]
-    better = {k: np.maximum(table["nishiwaki_kagami"][k], table["urata"][k]).tolist() for k in keys}
-    beats = {k: bool(np.all(np.asarray(table["thesis_constrained"][k]) >= better[k])) for k in keys}
+    cells, better = run_protocols([(name, {}) for name in COMPARED], episodes, seed, workers, "compare")
+    table = dict(zip(COMPARED, cells, strict=True))
+    ours = table["thesis_constrained"]
     return {
         "seed": seed,
         "episodes_per_sigma": episodes,
         "sigmas_m": list(THESIS_SIGMAS),
-        "protocols": keys,
+        "protocols": PROTOCOL_KEYS,
         "successes": table,
         "better_baseline": better,
-        "thesis_constrained_beats_both": beats,
+        "thesis_constrained_beats_both": {k: bool(np.all(np.asarray(ours[k]) >= better[k])) for k in PROTOCOL_KEYS},
         "wall_s": round(time.perf_counter() - t0, 1),
     }
 

@@ -180,25 +180,20 @@ class ThesisConstrainedController(ThesisController):
         a0 = dt * (i * ps - sp)
         det = i * a1 - a0 * a0
         det[:, :2] = 0.0  # i* = 1: one rate, fixed by the plateau (exactly singular)
-        self._plateau = {
-            "A1": a1,
-            "A0": a0,
-            "det": det,
-            "H1": dt**2 * (i * ps * qs - ps * sq - qs * sp + spq),
-            "H0": dt * (i * qs - sq),
-            "a_last": dt * (ps - p[np.maximum(i - 1, 0)]),  # a_{i*-1}
-            "a_first": np.broadcast_to(dt * ps, (smax + 1, smax + 1)),  # a_0
-        }
+        # the preview law's response to the rate profile x a + y (read by the preview command)
+        self._plateau = {"H1": dt**2 * (i * ps * qs - ps * sq - qs * sp + spq), "H0": dt * (i * qs - sq)}
+        a_last = dt * (ps - p[np.maximum(i - 1, 0)])  # a_{i*-1}
+        a_first = np.broadcast_to(dt * ps, (smax + 1, smax + 1))  # a_0
         # the per-(s, i*) numbers the plateau solution reads, in one array for a single gather
-        self._plateau_stack = np.stack([a1, a0, det, self._plateau["a_last"], self._plateau["a_first"]], axis=-1)
+        self._plateau_stack = np.stack([a1, a0, det, a_last, a_first], axis=-1)
         # the last rate as a function of the residual r and the plateau distance d, for every
         # i* = 1 .. smax at once: delta_free = E1 r + E2 d, u'_{i*-1} = C1 t + C2 d
         b = (rs.P[rs.n] - ps) * np.ones_like(a1)
         with np.errstate(divide="ignore", invalid="ignore"):
             den = self.alpha * b * b * i + self.beta * det
             e1, e2 = -self.alpha * b * i / den, -self.alpha * b * a0 / den
-            c1 = np.where(det == 0.0, 0.0, (i * self._plateau["a_last"] - a0) / det)
-            c2 = np.where(det == 0.0, 1.0, (a1 - a0 * self._plateau["a_last"]) / det)
+            c1 = np.where(det == 0.0, 0.0, (i * a_last - a0) / det)
+            c2 = np.where(det == 0.0, 1.0, (a1 - a0 * a_last) / det)
         self._smax = smax
         # one row (E1, E2, C1, C2) per (s, i*), i* = 1 .. smax: row s * smax + (i* - 1)
         self._last_rate_flat = np.ascontiguousarray(np.stack([e1, e2, c1, c2], axis=-1)[:, 1:].reshape(-1, 4))
