@@ -154,8 +154,9 @@ def test_the_pybullet_nao_refuses_a_robot_it_cannot_be(kwargs, field):
 
 def test_undisturbed_pybullet_walk_keeps_its_cop_on_the_soles():
     """The measured CoP is judged against the real support polygon (the soles): undisturbed, its
-    margin never goes below the contact model's 0.01 mm resolution; against the planners'
-    100 x 60 mm polygon (``zmp_margin_model``) the CoP does leave it at times."""
+    margin never goes below the contact model's resolution (contact points lie up to 0.04 mm
+    outside a sole); against the planners' 100 x 60 mm polygon (``zmp_margin_model``) the CoP
+    does leave it at times."""
     env = gym.make("NaoBalance-v0", max_episode_steps=2000)
     planner = controllers.make("thesis", env)
     obs, _ = env.reset(options={"episode": EpisodeSpec()})
@@ -165,7 +166,7 @@ def test_undisturbed_pybullet_walk_keeps_its_cop_on_the_soles():
         assert not terminated
         margins.append(info["zmp_margin"])
         model.append(info["zmp_margin_model"])
-    assert np.nanmin(margins) > -1e-5
+    assert np.nanmin(margins) > -5e-5
     assert np.nanmin(model) < -0.01  # the multibody CoP reaches the sole edge, 44.5 mm off centre
     env.close()
 

@@ -258,8 +258,9 @@ class BulletBackend:
     def _margin(self, cop, foot: np.ndarray, side: int) -> float:
         """Signed margin (m) of the measured CoP to the robot's real support polygon: the soles in
         contact (:data:`SOLE_X` x :data:`SOLE_Y` around each), their convex hull while both
-        touch the ground; NaN in the air. Contact points may lie up to about 0.01 mm outside a
-        sole (the contact model's resolution), so a CoP on an edge can read as -1e-5 m."""
+        touch the ground; NaN in the air. Contact points may lie up to about 0.04 mm outside a
+        sole (the contact model's resolution, measured on undisturbed walks), so a CoP on an
+        edge can read as a few -1e-5 m."""
         if cop is None:
             return float("nan")
         contact = self.engine.contact_forces

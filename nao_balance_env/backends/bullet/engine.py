@@ -16,7 +16,8 @@ time left in the current step (s) counted from the start of this cycle. A value 
 Per cycle the engine runs these stages (:mod:`.walking`):
 
 1. LIPM prediction (:class:`~.walking.com_command.LipmPrediction`): the desired state
-   ``x_d(k+1) = A x_hat(k) + B u`` (exact LIPM discretisation of :mod:`nao_balance_env.core.
+   ``x_d(k+1) = A x_cmd(k) + B u`` from the command's state ``x_cmd`` (the estimate ``x_hat``
+   unless stated in 7; exact LIPM discretisation of :mod:`nao_balance_env.core.
    lipm`). In the first cycle after a support switch (the "transfer cycle") the ZMP is instead
    held at its end value ``p + u dt`` for the whole cycle (``transfer_zmp="hold"``): with no
    double support the centre of pressure cannot sweep the gap between the feet, it jumps to the
@@ -27,8 +28,8 @@ Per cycle the engine runs these stages (:mod:`.walking`):
    support foot from where it was commanded to land to where it landed over
    ``support_blend_cycles``.
 4. Commanded CoM at every substep end (:class:`~.walking.com_command.CommandedCom`): the LIPM
-   solution from the estimate (the one that ends at ``x_d(k+1)``) plus a critically damped
-   blend from where the command was to the estimate (``command_blend_rate``), plus the swing
+   solution from ``x_cmd`` (the one that ends at ``x_d(k+1)``) plus a critically damped
+   blend from where the command was to ``x_cmd`` (``command_blend_rate``), plus the swing
    compensation (:class:`~.walking.swing_compensation.SwingCompensation`: the multibody ZMP
    error of the swinging leg, cancelled by moving the CoM with the high-passed foot motion).
 5. Posture (:class:`~.walking.posture.PostureSolver`): the torso position whose full-body CoM
@@ -43,8 +44,11 @@ Per cycle the engine runs these stages (:mod:`.walking`):
    estimate_lipm_state`): measured CoM, CoM velocity and CoP (optional noise and delay), then
    ``x_hat = x_d + L (x_meas - x_d)`` per plane (``L`` = :attr:`BulletConfig.state_feedback`;
    the engine's own swing compensation subtracted from the measurement first), so pushes reach
-   the planner's observation; or, by :attr:`BulletConfig.estimator`, the steady-state Kalman
-   filter of :mod:`.walking.observer` or the true state; a touchdown switches the support.
+   the planner's observation and ``x_cmd = x_hat``. Or, by :attr:`BulletConfig.estimator`, the
+   CoM and velocity of the steady-state Kalman filter of :mod:`.walking.observer` (or the true
+   ones) with the commanded ZMP, and the stabiliser: the command keeps its own state, corrected
+   towards that estimate by :attr:`BulletConfig.command_feedback` per cycle. A touchdown
+   switches the support.
 
 Physics: Bullet's multibody with the MLCP (Dantzig) constraint solver at 3.33 ms. The ground is
 a static box (:data:`~.world.GROUND_HALF_EXTENT`); by default every robot link keeps its
@@ -58,6 +62,7 @@ from __future__ import annotations
 
 import copy
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -80,12 +85,6 @@ __all__ = ["ESTIMATORS", "LEFT", "RIGHT", "BulletConfig", "WalkingEngine"]
 
 ESTIMATORS = ("observer", "blend", "ground_truth")
 """Values of :attr:`BulletConfig.estimator`."""
-
-
-_GROUND_TRUTH_GAINS = (1.0, 1.0, 0.0)
-"""``estimator="ground_truth"``: the true CoM and velocity replace the prediction; the ZMP stays the
-commanded one (the multibody CoP is not the LIPM's ZMP: with it, ``thesis`` falls in every pushed
-episode of the small frontier grid in ``benchmarks/README.md``)."""
 
 
 @dataclass(frozen=True)
@@ -132,7 +131,10 @@ class BulletConfig:
             ``x_pred = A x_hat + B u`` (the desired state) and the measurement ``y`` = measured
             CoM, CoM velocity and CoP (0: prediction only, pushes are invisible to a planner;
             1: measured only). Default ``(0.1, 0.1, 0)``.
-        com_iterations: full-body CoM correction iterations per cycle (warm-started); default 1.
+        com_iterations: full-body CoM correction iterations per cycle (warm-started); default 3.
+            With 1 the full-body CoM lags the commanded one by about 6 ms (a lateral velocity
+            deficit of ~10 mm/s at every touchdown), which planners that see the measured state
+            answer with irregular step timing (``benchmarks/README.md``, Estimators).
         transfer_zmp: ``"hold"`` (default): in the first cycle after a support switch the LIPM
             ZMP is held at the new value ``p + u dt`` for the whole cycle (the desired state
             and the commanded CoM follow that solution); ``"ramp"``: the ZMP-rate ramp of the
@@ -178,19 +180,29 @@ class BulletConfig:
         fall_height: a torso frame below this height (m) counts as a fall; default 0.2.
         fall_tilt: a torso tilt above this angle from vertical (rad) counts as a fall;
             default 0.6.
-        estimator: the LIPM estimate the planners and the commanded CoM start from (see
-            ``docs/design.md`` 5.8): ``"blend"`` (default: ``state_feedback``), ``"observer"``
-            (the steady-state Kalman filter of :mod:`.walking.observer`), ``"ground_truth"`` (the
-            simulator's CoM and velocity, the commanded ZMP; for ablations).
+        estimator: the LIPM state the planners see (``docs/design.md`` 5.8): ``"blend"`` (default:
+            :attr:`state_feedback`; the commanded CoM starts from the same state), ``"observer"``
+            (the CoM and velocity of the steady-state Kalman filter of :mod:`.walking.observer`),
+            ``"ground_truth"`` (the simulator's CoM and velocity; for ablations). With the last
+            two the ZMP seen is the commanded one and the commanded CoM follows its own LIPM state
+            (:attr:`command_feedback`).
         observer_com_std, observer_com_vel_std, observer_zmp_std: model-error floors (m, m/s,
             m) of the observer's measurement noise; the configured sensor noise adds to them in
             quadrature. Defaults 1 mm, 10 mm/s, 10 mm.
         observer_accel_std: white CoM acceleration of the observer's model (m/s^2); default 1.
         observer_force_rate_std: random-walk step per cycle of the external acceleration the
-            observer estimates (m/s^2); default 0.3.
+            observer estimates (m/s^2); default 0.3 (with ``observer_accel_std`` and
+            :attr:`command_feedback` from the search of ``benchmarks/bench_stabiliser.py``).
         observer_zmp_rate_std: ZMP-rate error of the observer's model (m/s); default 0.05.
         stabiliser_yield: part ``g`` in [0, 1] of the observed external acceleration added to
             the commanded CoM (``"observer"`` only; default 0: the joints resist a push).
+        command_feedback: ``"observer"`` and ``"ground_truth"``: the part ``s`` in [0, 1] of the
+            estimated CoM and velocity error the commanded CoM takes each cycle. The command is its own LIPM state,
+            advanced by the planner's ZMP rate, ``x_cmd = x_des + s (x_obs - x_des)`` per plane
+            (1: the command restarts from the estimate every cycle, which makes planners that
+            answer the walk's own velocity ripple fall unpushed); the planners see the observed
+            CoM and velocity with the commanded ZMP. Default 0.1 (``benchmarks/bench_stabiliser.py``;
+            ``benchmarks/README.md``, Estimators).
     """
 
     substeps: int = 3
@@ -201,7 +213,7 @@ class BulletConfig:
     landing_lead: int = 0
     lift_delay: int = 0
     state_feedback: tuple = (0.1, 0.1, 0.0)
-    com_iterations: int = 1
+    com_iterations: int = 3
     transfer_zmp: str = "hold"
     command_blend_rate: float = 20.0
     swing_compensation: float = 0.1
@@ -229,6 +241,7 @@ class BulletConfig:
     observer_force_rate_std: float = 0.3
     observer_zmp_rate_std: float = 0.05
     stabiliser_yield: float = 0.0
+    command_feedback: float = 0.1
 
     def __post_init__(self):
         self._check_numbers()
@@ -240,8 +253,10 @@ class BulletConfig:
             raise ValueError(f"BulletConfig.estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
         if self.solver not in SOLVER_TYPES:
             raise ValueError(f"BulletConfig.solver must be one of {sorted(SOLVER_TYPES)}, got {self.solver!r}")
-        if not 0.0 <= self.stabiliser_yield <= 1.0:
-            raise ValueError(f"BulletConfig.stabiliser_yield must be in [0, 1], got {self.stabiliser_yield!r}")
+        for name in ("stabiliser_yield", "command_feedback"):
+            value = getattr(self, name)
+            if not (isinstance(value, numbers.Real) and 0.0 <= value <= 1.0):  # also False for NaN
+                raise ValueError(f"BulletConfig.{name} must be in [0, 1], got {value!r}")
         if len(self.state_feedback) != 3 or not all(0.0 <= float(v) <= 1.0 for v in self.state_feedback):
             raise ValueError(f"BulletConfig.state_feedback must be three gains in [0, 1], got {self.state_feedback!r}")
 
@@ -273,8 +288,10 @@ class BulletConfig:
             ("sensor_delay", 0),
         ):
             v = getattr(self, name)
-            if int(v) != v or v < least:
+            ok = isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+            if not (ok and int(v) == v and v >= least):  # numpy integers and 3.0 pass, True does not
                 raise ValueError(f"BulletConfig.{name} must be an integer >= {least}, got {v!r}")
+            object.__setattr__(self, name, int(v))  # 3.0 from JSON or a CLI counts as 3
         for name in (
             "global_cfm",
             "contact_stiffness",
@@ -437,6 +454,9 @@ class WalkingEngine:
         # LIPM states as ((c, c_dot, p) x, (c, c_dot, p) y) float tuples (scalar math in step())
         self._x_des = tuple(map(tuple, x.tolist()))
         self._x_hat = self._x_des
+        self._x_cmd = self._x_des  # the commanded CoM's LIPM state (the estimate unless "observer")
+        self._x_prior = self._x_des  # "observer": the filter's prediction of this cycle
+        self._x_obs = self._x_des  # "observer": the filter's (c, c_dot, p) estimate
         self.time = 0.0
         self.step_index = 0
         self.cycle = 0
@@ -446,7 +466,7 @@ class WalkingEngine:
         self._com_command.reset(x)
         self._compensation.reset(sup[0] + sw[0], sup[1] + sw[1], x[0, 0], cfg.swing_compensation_cutoff)
         self._measure()
-        self._x_hat = self._estimate()
+        self._x_hat, self._x_cmd = self._estimate()
 
     def _place_robot(self, x: np.ndarray) -> None:
         """Torso and legs at the posture of the LIPM state ``x`` (CoM at rest height, its velocity
@@ -478,7 +498,9 @@ class WalkingEngine:
         al = _action_values(action)
         dt = self.balance.dt
         n_rem = max(1, int(round(max(al[4], dt) / dt)))  # cycles left in this step, this one included
-        desired, start, u = self._lipm.advance(self._x_hat, al[0], al[1], self._transfer, dt)
+        desired, start, u = self._lipm.advance(self._x_cmd, al[0], al[1], self._transfer, dt)
+        if self._observer is not None:
+            self._x_prior = self._lipm.advance(self._x_obs, al[0], al[1], self._transfer, dt)[0]
         accel = self._yielded_accel()
         if accel is not None:
             desired = self._lipm.with_accel(desired, *accel)
@@ -552,7 +574,7 @@ class WalkingEngine:
         self._measure()
         if touchdown:
             self._switch_support()
-        self._x_hat = self._estimate()
+        self._x_hat, self._x_cmd = self._estimate()
 
     def push(self, force, duration: float, height: float = 0.0, start: float | None = None) -> None:
         """Push the torso with a world-frame ``force`` (3,) N for ``duration`` s from ``start`` s
@@ -662,16 +684,27 @@ class WalkingEngine:
         return LipmObserver(*discretise(b.dt, b.com_height, b.gravity), noise, cfg.sensor_delay)
 
     def _estimate(self) -> tuple:
-        """Estimated LIPM state ``((c, c_dot, p) x, (c, c_dot, p) y)`` from the prediction and sensing."""
+        """``(observation, command start)``: the LIPM states ``((c, c_dot, p) x, (c, c_dot, p) y)``
+        the planners see and the commanded CoM starts from in the next cycle."""
         estimator = self.config.estimator
+        if estimator == "blend":
+            m = self._meas
+            x = estimate_lipm_state(self._x_des, m.planar, m.compensation, self.config.state_feedback)
+            return x, x
         if estimator == "observer":
             m = self._meas
-            return self._observer.update(self._x_des, m.planar, m.compensation, self.config.stabiliser_yield)
-        if estimator == "ground_truth":
+            self._x_obs = self._observer.update(self._x_prior, m.planar, m.compensation)
+            (ocx, ovx, _), (ocy, ovy, _) = self._x_obs
+        else:  # ground truth: the simulator's CoM and velocity, the swing compensation taken out
             t = self._true
-            return estimate_lipm_state(self._x_des, t.planar, t.compensation, _GROUND_TRUTH_GAINS)
-        m = self._meas
-        return estimate_lipm_state(self._x_des, m.planar, m.compensation, self.config.state_feedback)
+            (ocx, ovx, _), (ocy, ovy, _) = estimate_lipm_state(self._x_des, t.planar, t.compensation, (1.0, 1.0, 0.0))
+        s = self.config.command_feedback
+        (dcx, dvx, dpx), (dcy, dvy, dpy) = self._x_des
+        command = (
+            (dcx + s * (ocx - dcx), dvx + s * (ovx - dvx), dpx),
+            (dcy + s * (ocy - dcy), dvy + s * (ovy - dvy), dpy),
+        )
+        return ((ocx, ovx, dpx), (ocy, ovy, dpy)), command
 
     # ------------------------------------------------------------------ named quantities
     @property
@@ -743,7 +776,9 @@ class WalkingEngine:
 
     @property
     def lipm_state(self) -> np.ndarray:
-        """Estimated LIPM state (2, 3) ``[c, c_dot, p]`` per plane (x, y) in world."""
+        """LIPM state (2, 3) ``[c, c_dot, p]`` per plane (x, y) in world that the planners see:
+        the estimate; with ``"observer"`` and ``"ground_truth"`` the estimated CoM and velocity
+        with the commanded ZMP (:attr:`desired_state`'s ``p``, not the filter's)."""
         return np.array(self._x_hat)
 
     @property
@@ -761,6 +796,13 @@ class WalkingEngine:
         (:attr:`desired_state`) plus the command blend plus this offset.
         """
         return self._compensation.offset
+
+    @property
+    def commanded_state(self) -> np.ndarray:
+        """LIPM state (2, 3) ``[c, c_dot, p]`` per plane (x, y), world, that the commanded CoM starts
+        from in the next cycle: :attr:`lipm_state` with ``"blend"``, else the command's own state
+        (:attr:`BulletConfig.command_feedback`)."""
+        return np.array(self._x_cmd)
 
     @property
     def desired_state(self) -> np.ndarray:

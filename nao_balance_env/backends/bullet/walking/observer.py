@@ -27,9 +27,10 @@ measurement with the prior of ``d`` cycles ago and the correction is carried to 
 (the filter run on the delayed time line and predicted forward; exact for the linear model
 with known inputs); the stored priors in between get their share ``F^j K (y - H z_pred)``.
 
-The engine's prediction (the desired state ``A x_hat + B u``) includes the estimated ``f`` times
-the stabiliser's yield ``g`` (:attr:`~..engine.BulletConfig.stabiliser_yield`); the filter's
-prior adds the remaining ``(1 - g) B_accel f_hat``, so it is the model's prediction either way.
+The engine gives the filter its own last estimate advanced by the cycle's input
+(``A [c, c_dot, p]_hat + B u``); the filter's prior adds ``B_accel f_hat``. The engine's
+commanded CoM is a separate state (:attr:`~..engine.BulletConfig.command_feedback`), so the
+filter's prediction does not depend on how the walk is stabilised.
 """
 
 from __future__ import annotations
@@ -117,29 +118,26 @@ class LipmObserver:
         self._priors.clear()
         self.accel = (0.0, 0.0)
 
-    def update(self, desired: tuple, planar: tuple, compensation: tuple, yielded: float = 0.0) -> tuple:
+    def update(self, prediction: tuple, planar: tuple, compensation: tuple) -> tuple:
         """The estimate ``((c, c_dot, p) x, (c, c_dot, p) y)`` (m, m/s, m) after this cycle's measurement.
 
         Args:
-            desired: the engine's prediction of this cycle, same layout; it includes
-                ``yielded`` times the estimated external acceleration.
+            prediction: this filter's last estimate (its own ``p``, not the engine's
+                commanded ZMP) advanced by the cycle's input, ``A z_hat + B u`` per plane (the
+                transfer cycle's ZMP hold included), same layout, without the external
+                acceleration (the filter adds it).
             planar: measured ``(c_x, c_y, c_dot_x, c_dot_y, p_x, p_y)``; ``p_*`` None when no
                 foot touches.
             compensation: the engine's swing compensation ``(d_x, d_y, d_dot_x, d_dot_y)`` at
                 the measurement's time (m, m/s): part of the commanded CoM, not a LIPM state.
-            yielded: the part ``g`` of :attr:`accel` in ``desired`` (0 to 1).
 
         Updates :attr:`accel`.
         """
-        left = 1.0 - yielded
         ba0, ba1, ba2 = self._b_accel
         if self.delay == 0:
-            return self._update_now(desired, planar, compensation, left)
+            return self._update_now(prediction, planar, compensation)
         prior = np.array(
-            [
-                (c + left * ba0 * f, v + left * ba1 * f, p + left * ba2 * f, f)
-                for (c, v, p), f in zip(desired, self.accel, strict=True)
-            ]
+            [(c + ba0 * f, v + ba1 * f, p + ba2 * f, f) for (c, v, p), f in zip(prediction, self.accel, strict=True)]
         )  # (2 planes, 4)
         self._priors.append(prior)  # maxlen d + 1: the oldest is the prior of the measured cycle
         old = self._priors[0]
@@ -155,7 +153,7 @@ class LipmObserver:
         self.accel = (float(now[0, 3]), float(now[1, 3]))
         return tuple(map(tuple, now[:, :3].tolist()))
 
-    def _update_now(self, desired: tuple, planar: tuple, compensation: tuple, left: float) -> tuple:
+    def _update_now(self, prediction: tuple, planar: tuple, compensation: tuple) -> tuple:
         """:meth:`update` without a delay, in scalar math (the same arithmetic per plane)."""
         ba0, ba1, ba2 = self._b_accel
         k0, k1, k2, k3 = self._k
@@ -163,9 +161,9 @@ class LipmObserver:
         dx, dy, dvx, dvy = compensation
         out, accel = [], []
         for (c, v, p), f, mc, mv, mp in zip(
-            desired, self.accel, (mcx - dx, mcy - dy), (mvx - dvx, mvy - dvy), (mpx, mpy), strict=True
+            prediction, self.accel, (mcx - dx, mcy - dy), (mvx - dvx, mvy - dvy), (mpx, mpy), strict=True
         ):
-            c, v, p = c + left * ba0 * f, v + left * ba1 * f, p + left * ba2 * f
+            c, v, p = c + ba0 * f, v + ba1 * f, p + ba2 * f
             ec, ev, ep = mc - c, mv - v, (0.0 if mp is None else mp - p)
             out.append(
                 (
