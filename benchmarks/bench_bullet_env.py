@@ -4,12 +4,14 @@ Prints the real-time factor per core of ``NaoBalance-v0`` with the ``thesis`` pl
 loop (simulated seconds per wall-clock second, one process), and the resident memory and open
 PyBullet clients after 200 make/reset/close cycles.
 
-Run: ``python3 benchmarks/bench_bullet_env.py [--seconds 10] [--repeats 3] [--cycles 200]``
+Run: ``python3 benchmarks/bench_bullet_env.py [--seconds 10] [--repeats 3] [--cycles 200]
+[--estimator observer] [--set NAME=VALUE]`` (``--set``: another ``BulletConfig`` field, JSON value).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import resource
 import statistics
 import time
@@ -35,8 +37,21 @@ def main() -> None:
     ap.add_argument("--cycles", type=int, default=200)
     ap.add_argument("--controller", default="thesis")
     ap.add_argument("--repeats", type=int, default=3, help="timed runs of --seconds each")
+    ap.add_argument("--estimator", default=None, help="BulletConfig.estimator (if not given: the default)")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="another BulletConfig field")
     args = ap.parse_args()
-    env = gym.make(BULLET_ENV_ID, max_episode_steps=100000)
+    bullet = {}
+    for item in args.set:
+        name, sep, text = item.partition("=")
+        try:
+            bullet[name] = json.loads(text)
+        except json.JSONDecodeError:
+            ap.error(f"--set {item!r}: expected NAME=VALUE with a JSON value")
+        if not sep:
+            ap.error(f"--set {item!r}: expected NAME=VALUE")
+    if args.estimator is not None:
+        bullet["estimator"] = args.estimator
+    env = gym.make(BULLET_ENV_ID, max_episode_steps=100000, bullet=bullet)
     ctl = controllers.make(args.controller, env)
     obs, _ = env.reset(seed=0)
     n = int(round(args.seconds / env.unwrapped.config.dt))
@@ -52,7 +67,7 @@ def main() -> None:
     print(
         f"NaoBalance-v0 with {args.controller} in the loop: real-time factor per core "
         f"median {statistics.median(factors):.2f}x, best {max(factors):.2f}x, worst {min(factors):.2f}x "
-        f"over {args.repeats} runs of {args.seconds:g} s (goal >= 10x)"
+        f"over {args.repeats} runs of {args.seconds:g} s (goal >= 12x); BulletConfig overrides {bullet}"
     )
     ids = []
     start = rss_mb()

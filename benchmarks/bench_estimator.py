@@ -5,8 +5,9 @@ For one ``BulletConfig.estimator`` (``--estimator``; other fields with ``--set n
 * Push visibility: 0.1 s torso pushes at CoM height of 0.5, 1 and 2 N s in 8 directions, at 4
   phases of a step of the nominal 30 mm/step walk (starts 2.36, 2.42, 2.49, 2.55 s), with the
   sensor noise of ``--noise``. The true and the observed (``engine.lipm_state``) CoM velocity
-  change are each the pushed walk's minus an unpushed walk's (another noise seed), 50 ms after
-  the push ends; the ratio is the observed change projected on the true one, over the true
+  change are each the pushed walk's minus the unpushed walk's with the same noise draws, 50 ms
+  after the push ends (the push's share of the estimate; the noise's own error is the CoM RMS
+  below; ``independent_noise_*`` repeats it with another noise seed for the unpushed walk); the ratio is the observed change projected on the true one, over the true
   one's squared length. Pushes whose true change is below ``--min-change`` (the servos absorb
   them) are listed but not in the median and worst.
 * Observed-vs-true CoM RMS over a 60 s unpushed forward walk, with and without the noise.
@@ -73,12 +74,15 @@ def walk_log(cfg: BulletConfig, seconds: float, seed: int | None, push=None, ste
 
 
 def push_ratios(cfg: BulletConfig, min_change: float) -> dict:
-    """Observed / true CoM velocity change 50 ms after each push (see module docstring)."""
+    """Observed / true CoM velocity change 50 ms after each push (see module docstring); the
+    ``independent_noise_*`` figures compare the same pushed walks with an unpushed walk of
+    another noise seed."""
     dt = 0.01
     cases = []
     for start in PUSH_STARTS:
         seconds = start + 0.1 + 0.05 + 0.02
-        base = walk_log(cfg, seconds, seed=1)
+        base = walk_log(cfg, seconds, seed=2)  # the pushed walks' noise draws
+        other = walk_log(cfg, seconds, seed=1)
         i = int(round((start + 0.15) / dt)) - 1  # row of the state 50 ms after the push ends
         for d in range(8):
             a = 2.0 * math.pi * d / 8
@@ -89,20 +93,20 @@ def push_ratios(cfg: BulletConfig, min_change: float) -> dict:
                     case["fell"] = True
                     cases.append(case)
                     continue
-                true = log["true_vel"][i] - base["true_vel"][i]
-                obs = log["obs_vel"][i] - base["obs_vel"][i]
-                norm2 = float(true @ true)
-                case["true_change_mps"] = math.sqrt(norm2)
-                case["ratio"] = float(obs @ true) / norm2 if norm2 > 0 else float("nan")
+                for prefix, ref in (("", base), ("independent_noise_", other)):
+                    true = log["true_vel"][i] - ref["true_vel"][i]
+                    obs = log["obs_vel"][i] - ref["obs_vel"][i]
+                    norm2 = float(true @ true)
+                    case[f"{prefix}true_change_mps"] = math.sqrt(norm2)
+                    case[f"{prefix}ratio"] = float(obs @ true) / norm2 if norm2 > 0 else float("nan")
                 cases.append(case)
-    used = [c["ratio"] for c in cases if c.get("true_change_mps", 0.0) >= min_change]
-    return {
-        "velocity_ratio_median": float(np.median(used)) if used else float("nan"),
-        "velocity_ratio_worst": float(np.min(used)) if used else float("nan"),
-        "velocity_ratio_cases_used": len(used),
-        "pushes_fell": sum(1 for c in cases if c.get("fell")),
-        "push_cases": cases,
-    }
+    out = {"pushes_fell": sum(1 for c in cases if c.get("fell")), "push_cases": cases}
+    for prefix in ("", "independent_noise_"):
+        used = [c[f"{prefix}ratio"] for c in cases if c.get(f"{prefix}true_change_mps", 0.0) >= min_change]
+        out[f"{prefix}velocity_ratio_median"] = float(np.median(used)) if used else float("nan")
+        out[f"{prefix}velocity_ratio_worst"] = float(np.min(used)) if used else float("nan")
+        out[f"{prefix}velocity_ratio_cases_used"] = len(used)
+    return out
 
 
 def com_rms(cfg: BulletConfig, seconds: float, seed: int | None) -> tuple:
@@ -150,7 +154,7 @@ def main() -> None:
     noisy = replace(cfg, **DEFAULT_NOISE)
     t0 = time.perf_counter()
     result = {"estimator": args.estimator, "settings": args.set, "noise": DEFAULT_NOISE}
-    result.update(push_ratios(noisy, args.min_change))
+    result.update(push_ratios(noisy, args.min_change))  # the 96 pushed walks once, both references
     rms_noisy, fell_noisy = com_rms(noisy, args.seconds, seed=3)
     rms_clean, fell_clean = com_rms(cfg, args.seconds, seed=None)
     result["com_rms_mm"] = rms_noisy

@@ -21,6 +21,8 @@ __all__ = ["add_parser", "run"]
 
 DEFAULT_CONTROLLERS = "thesis,nishiwaki_kagami,urata,nominal"
 """The four planners, the reference (``thesis``) first."""
+ESTIMATOR_CHOICES = ("observer", "blend", "ground_truth")
+"""``--estimator`` values: ``BulletConfig.estimator``'s (not imported here, which would load PyBullet)."""
 MULTIBODY_CONVENTION = "physical"
 """``NaoBalance-v0``'s default lateral convention (feet 0.10 m apart), given to the point mass in a
 model gap so that both backends walk with the same ``BalanceConfig``."""
@@ -44,6 +46,12 @@ def add_parser(subparsers, formatter_class=argparse.ArgumentDefaultsHelpFormatte
     p.add_argument("--directions", type=int, default=8, help="push directions over 360 degrees")
     p.add_argument("--phases", default="4", help="an even count, or names such as R-early,L-late")
     p.add_argument("--variations", type=int, default=0, help="model variations per cell (bullet only)")
+    p.add_argument(
+        "--estimator",
+        default=None,
+        choices=ESTIMATOR_CHOICES,
+        help="bullet only: the LIPM estimate the planners see (BulletConfig.estimator; if not given: the env's own)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the model variations")
     p.add_argument("--executor", default="process", choices=list(EXECUTORS), help="where the trials run")
     p.add_argument("--workers", type=int, default=2, help="worker processes / local Ray CPUs")
@@ -107,6 +115,10 @@ def run(args) -> int:
             push_height=_height(args.push_height),
             horizon_after=args.horizon_after,
         )
+        if args.estimator is not None:
+            if args.backend != "bullet":
+                raise FrontierError(f"--estimator {args.estimator!r} is a NaoBalance-v0 option: use --backend bullet")
+            common["env_kwargs"] = {"bullet": {"estimator": args.estimator}}
         settings = make_settings(args.backend, variations=args.variations, seed=args.seed, **common)
         if args.reference is not None and args.reference not in settings.controllers:
             raise FrontierError(
@@ -126,7 +138,8 @@ def run(args) -> int:
     also = None
     gap = None
     if args.model_gap:
-        lipm = frontier("lipm", env_kwargs={"lateral_convention": MULTIBODY_CONVENTION}, **common, **kw)
+        point_mass = {k: v for k, v in common.items() if k != "env_kwargs"}
+        lipm = frontier("lipm", env_kwargs={"lateral_convention": MULTIBODY_CONVENTION}, **point_mass, **kw)
 
         def also(tmp):
             nonlocal gap

@@ -112,11 +112,33 @@ def test_cli_refuses_bad_arguments_and_a_non_empty_out_before_any_work(monkeypat
         (["--out", str(tmp_path / "new"), "--executor", "spark"], "invalid choice: 'spark'"),
         (["--out", str(tmp_path / "new"), "--backend", "lipm", "--model-gap"], "--model-gap"),
         (["--out", str(tmp_path / "new"), "--reference", "urata", "--controllers", "thesis"], "--reference"),
+        (["--out", str(tmp_path / "new"), "--backend", "lipm", "--estimator", "observer"], "--estimator 'observer'"),
+        (["--out", str(tmp_path / "new"), "--estimator", "kalman"], "invalid choice: 'kalman'"),
     ]
     for argv, message in cases:
         assert _frontier(argv) == 2
         assert message in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
+
+
+def test_cli_estimator_choices_are_the_engines():
+    from nao_balance_env.backends.bullet.engine import ESTIMATORS
+    from nao_balance_env.harness.frontier_cli import ESTIMATOR_CHOICES
+
+    assert ESTIMATOR_CHOICES == ESTIMATORS
+
+
+def test_cli_estimator_reaches_the_env(monkeypatch, tmp_path):
+    seen = {}
+
+    def fake(*args, **kwargs):
+        seen.update(kwargs)
+        raise RuntimeError("stop here")
+
+    monkeypatch.setattr(fr, "frontier", fake)
+    with pytest.raises(RuntimeError, match="stop here"):
+        _frontier(["--out", str(tmp_path / "new"), "--estimator", "ground_truth", "--directions", "1"])
+    assert seen["env_kwargs"] == {"bullet": {"estimator": "ground_truth"}}
 
 
 # ------------------------------------------------------------------------------ trials = fresh episodes
