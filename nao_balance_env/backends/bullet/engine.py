@@ -189,7 +189,7 @@ class BulletConfig:
         observer_com_std, observer_com_vel_std, observer_zmp_std: model-error floors (m, m/s,
             m) of the observer's measurement noise; the configured sensor noise adds to them in
             quadrature. Defaults 1 mm, 10 mm/s, 10 mm.
-        observer_accel_std: white CoM acceleration of the observer's model (m/s^2); default 1.
+        observer_accel_std: white CoM acceleration of the observer's model (m/s^2); default 0.5.
         observer_force_rate_std: random-walk step per cycle of the external acceleration the
             observer estimates (m/s^2); default 0.3 (with ``observer_accel_std`` and
             :attr:`command_feedback` from the search of ``benchmarks/bench_stabiliser.py``).
@@ -237,7 +237,7 @@ class BulletConfig:
     observer_com_std: float = 0.001
     observer_com_vel_std: float = 0.01
     observer_zmp_std: float = 0.01
-    observer_accel_std: float = 1.0
+    observer_accel_std: float = 0.5
     observer_force_rate_std: float = 0.3
     observer_zmp_rate_std: float = 0.05
     stabiliser_yield: float = 0.0

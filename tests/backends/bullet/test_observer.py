@@ -134,11 +134,11 @@ def test_observer_closed_loop_walks_60s_with_sensor_noise():
     assert np.all(np.sqrt(np.mean(err**2, axis=0)) < 0.003)
 
 
-@pytest.mark.parametrize("planner", ["urata", "thesis_constrained"])
+@pytest.mark.parametrize("planner", ["thesis", "urata", "thesis_constrained"])
 def test_planners_acting_on_the_observer_walk_60s_unpushed_with_sensor_noise(planner):
     """The env's closed loop (observer, stabiliser, a planner that changes its steps) stays up
-    60 s with noise at the top of the model-variation ranges. ``thesis`` falls in one of the
-    three noise seeds of ``benchmarks/bench_stabiliser.py``, these two in none."""
+    60 s with noise at the top of the model-variation ranges (one of the three noise seeds of
+    ``benchmarks/bench_stabiliser.py``, where all six planners stand in all three)."""
     env = gym.make("NaoBalance-v0", bullet={"estimator": "observer"}, max_episode_steps=6000)
     try:
         policy = controllers.make(planner, env.unwrapped.config)
