@@ -454,7 +454,7 @@ class WalkingEngine:
         # LIPM states as ((c, c_dot, p) x, (c, c_dot, p) y) float tuples (scalar math in step())
         self._x_des = tuple(map(tuple, x.tolist()))
         self._x_hat = self._x_des
-        self._x_cmd = self._x_des  # the commanded CoM's LIPM state (the estimate unless "observer")
+        self._x_cmd = self._x_des  # the commanded CoM's LIPM state (the estimate with "blend")
         self._x_prior = self._x_des  # "observer": the filter's prediction of this cycle
         self._x_obs = self._x_des  # "observer": the filter's (c, c_dot, p) estimate
         self.time = 0.0
