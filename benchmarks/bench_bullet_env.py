@@ -11,13 +11,13 @@ Run: ``python3 benchmarks/bench_bullet_env.py [--seconds 10] [--repeats 3] [--cy
 from __future__ import annotations
 
 import argparse
-import json
 import resource
 import statistics
 import time
 
 import gymnasium as gym
 import pybullet as p
+from bench_estimator import bullet_settings  # the script's folder is on sys.path
 
 import controllers
 from nao_balance_env import BULLET_ENV_ID
@@ -40,15 +40,10 @@ def main() -> None:
     ap.add_argument("--estimator", default=None, help="BulletConfig.estimator (if not given: the default)")
     ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="another BulletConfig field")
     args = ap.parse_args()
-    bullet = {}
-    for item in args.set:
-        name, sep, text = item.partition("=")
-        try:
-            bullet[name] = json.loads(text)
-        except json.JSONDecodeError:
-            ap.error(f"--set {item!r}: expected NAME=VALUE with a JSON value")
-        if not sep:
-            ap.error(f"--set {item!r}: expected NAME=VALUE")
+    try:
+        bullet = bullet_settings(args.set)
+    except ValueError as exc:
+        ap.error(str(exc))
     if args.estimator is not None:
         bullet["estimator"] = args.estimator
     env = gym.make(BULLET_ENV_ID, max_episode_steps=100000, bullet=bullet)

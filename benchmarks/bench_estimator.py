@@ -7,8 +7,8 @@ For one ``BulletConfig.estimator`` (``--estimator``; other fields with ``--set n
   sensor noise of ``--noise``. The true and the observed (``engine.lipm_state``) CoM velocity
   change are each the pushed walk's minus the unpushed walk's with the same noise draws, 50 ms
   after the push ends (the push's share of the estimate; the noise's own error is the CoM RMS
-  below; ``independent_noise_*`` repeats it with another noise seed for the unpushed walk); the ratio is the observed change projected on the true one, over the true
-  one's squared length. Pushes whose true change is below ``--min-change`` (the servos absorb
+  below; ``independent_noise_*`` repeats it with another noise seed for the unpushed walk); the
+  ratio is the observed change projected on the true one, over the true one's squared length. Pushes whose true change is below ``--min-change`` (the servos absorb
   them) are listed but not in the median and worst.
 * Observed-vs-true CoM RMS over a 60 s unpushed forward walk, with and without the noise.
 * The walking figures of ``bench_bullet_walk.py`` (60 s forward and in place, nominal plan,
@@ -18,7 +18,7 @@ Default sensor noise: the upper ends of the env's model-variation ranges
 (:data:`nao_balance_env.disturbances.samplers.MODEL_RANGES`): CoM 2 mm, CoM velocity 10 mm/s,
 CoP 5 mm.
 
-    PYTHONPATH=. python3 benchmarks/bench_estimator.py --estimator observer --json FILE [--seconds 60]
+    PYTHONPATH=. python3 benchmarks/bench_estimator.py --estimator observer --json FILE [--overwrite] [--seconds 60]
 """
 
 from __future__ import annotations
@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from dataclasses import fields, replace
 
@@ -130,16 +131,20 @@ def walking(cfg: BulletConfig, seconds: float) -> dict:
     return out
 
 
-def _config(estimator: str, settings: list) -> BulletConfig:
-    """The BulletConfig of ``--estimator`` and ``--set name=value`` (numbers or JSON)."""
-    types = {f.name: f.type for f in fields(BulletConfig)}
+def bullet_settings(settings: list) -> dict:
+    """``BulletConfig`` fields from ``--set NAME=VALUE`` items (JSON values); ValueError naming a
+    malformed item or an unknown field."""
+    known = {f.name for f in fields(BulletConfig)}
     values = {}
     for item in settings:
-        name, _, text = item.partition("=")
-        if name not in types:
-            raise SystemExit(f"unknown BulletConfig field {name!r}")
-        values[name] = json.loads(text)
-    return BulletConfig(estimator=estimator, **values)
+        name, sep, text = item.partition("=")
+        if not sep or name not in known:
+            raise ValueError(f"--set {item!r}: expected NAME=VALUE with NAME a BulletConfig field")
+        try:
+            values[name] = json.loads(text)
+        except json.JSONDecodeError:
+            raise ValueError(f"--set {item!r}: the value must be JSON (a number, true/false, a list)") from None
+    return values
 
 
 def main() -> None:
@@ -149,8 +154,14 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0, help="length of the unpushed walks (s)")
     ap.add_argument("--min-change", type=float, default=0.02, help="smallest true velocity change counted (m/s)")
     ap.add_argument("--json", default=None, help="write the figures to this file")
+    ap.add_argument("--overwrite", action="store_true", help="replace an existing --json file")
     args = ap.parse_args()
-    cfg = _config(args.estimator, args.set)
+    if args.json and os.path.exists(args.json) and not args.overwrite:
+        ap.error(f"--json {args.json!r} exists: pass --overwrite to replace it")
+    try:
+        cfg = BulletConfig(estimator=args.estimator, **bullet_settings(args.set))
+    except (TypeError, ValueError) as exc:
+        ap.error(str(exc))
     noisy = replace(cfg, **DEFAULT_NOISE)
     t0 = time.perf_counter()
     result = {"estimator": args.estimator, "settings": args.set, "noise": DEFAULT_NOISE}
